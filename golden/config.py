@@ -35,7 +35,7 @@ from .types import Camera
 __all__ = [
     "COEFF_NAMES", "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
     "ECP5_EBR_BITS",
-    "LFE5U_85F_EBR", "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig",
+    "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig",
     "morphology_stages",
 ]
 
@@ -723,17 +723,25 @@ class PipelineConfig:
 EBR_MODES = ((16384, 1), (8192, 2), (4096, 4), (2048, 9), (1024, 18), (512, 36))
 
 
+#: Pixel word of accumulator banks held in external memory (see default_count_bits).
+EXTERNAL_WORD_BITS = 32
+
+
 def default_count_bits(acc_width: int, acc_height: int, time_bits: int) -> int:
     """The default count width C: the widest of 6, 5, 4 whose two banks (``2C + T`` bits a
-    pixel) and four line buffers fit the LFE5U-85F's EBR; 6 where none fits (such a frame
-    needs external memory, which is not bound by the EBR)."""
+    pixel) and four line buffers fit the LFE5U-85F's EBR. Where none fits, the banks need
+    external memory, which the EBR does not bound: C is then the widest whose pixel word
+    (count and time sum, ``2C + T`` bits) fits :data:`EXTERNAL_WORD_BITS` (one 32-bit word, two
+    beats of the ULX3S's 16-bit SDRAM): 10 for T = 11. (A dense 640 x 480 recording with hot
+    pixels saturates a 6-bit count in about 1 % of its events and changes detections; 10 bits
+    do not: docs/results.md, 'Golden model against the float reference'.)"""
     pixels = int(acc_width) * int(acc_height)
     lines = 4 * math.ceil(int(acc_width) / 4096)
     for c in (6, 5, 4):
         words, _ = _ebr_lanes(pixels, 2 * c + int(time_bits))
         if 2 * words + lines <= LFE5U_85F_EBR:
             return c
-    return 6
+    return max(1, (EXTERNAL_WORD_BITS - int(time_bits)) // 2)
 
 
 def _ebr_lanes(pixels: int, bits: int) -> tuple[int, tuple[tuple[int, int], ...]]:

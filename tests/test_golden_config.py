@@ -91,7 +91,7 @@ def test_presets():
         cfg = PipelineConfig.preset(name)
         assert (cfg.width, cfg.height, cfg.binning, cfg.name) == (w, h, b, name)
         assert (cfg.acc_width, cfg.acc_height) == (w // b, h // b), name
-        assert cfg.count_bits == {"davis240": 6, "davis346": 4, "hd_bin4": 6, "hd": 6}[name], name
+        assert cfg.count_bits == {"davis240": 6, "davis346": 4, "hd_bin4": 6, "hd": 10}[name], name
         assert cfg.sum_bits == cfg.count_bits + cfg.time_bits, name
         assert cfg.warp_order == 3, name
     hd4 = PipelineConfig.hd_bin4()
