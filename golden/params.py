@@ -13,11 +13,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-__all__ = ["AlgorithmParams", "PROFILES", "profile", "SCORES", "MORPHOLOGIES", "WARPS"]
+__all__ = ["AlgorithmParams", "PROFILES", "profile", "SCORES", "MORPHOLOGIES", "WARPS",
+           "WARP_REFERENCES"]
 
 SCORES = ("time", "count", "time_and_count", "time_or_count")
 MORPHOLOGIES = ("open", "close_open", "none")
 WARPS = ("pinhole", "seed", "none")
+WARP_REFERENCES = ("start", "centre")
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,12 @@ class AlgorithmParams:
     - ``binning``: events are binned ``binning x binning`` before accumulation (1 = off).
     - ``eps``, ``min_samples``, ``min_extent``: DBSCAN and the box filter (extents > min_extent),
       in pixels of the full-resolution frame.
+    - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
+      start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
+      halves the longest rotation an event is warped over, which makes the hardware's one RK3
+      step accurate at long windows and fast rotation and drops fewer events at the borders
+      (docs/fixed-point.md, 'Warp reference'); the mask is then in the camera's view at the
+      window's middle.
     """
 
     window_us: int = 10_000
@@ -49,6 +57,7 @@ class AlgorithmParams:
     eps: float = 50.0
     min_samples: int = 2
     min_extent: int = 5
+    warp_reference: str = "start"
 
     def __post_init__(self):
         if int(self.window_us) <= 0:
@@ -62,6 +71,14 @@ class AlgorithmParams:
             raise ValueError(f"binning must be 1, 2, 4 or 8, not {self.binning!r}")
         if int(self.count_min) < 1:
             raise ValueError(f"count_min must be >= 1, not {self.count_min!r}")
+        if self.warp_reference not in WARP_REFERENCES:
+            raise ValueError(f"warp_reference must be one of {', '.join(WARP_REFERENCES)}, "
+                             f"not {self.warp_reference!r}")
+
+    @property
+    def warp_origin_us(self) -> int:
+        """Offset of the warp's reference time from the window start, in microseconds."""
+        return int(self.window_us) // 2 if self.warp_reference == "centre" else 0
 
     def replace(self, **changes) -> "AlgorithmParams":
         return replace(self, **changes)
