@@ -8,7 +8,8 @@ read-only properties, so the RTL never recomputes a width on its own.
 Formats in one line each (docs/fixed-point.md gives the reasons and the proofs):
 
 * events: ``x`` column, ``y`` row (sensor pixels, unsigned), ``t`` integer microseconds.
-* ``dt = t - t_start`` in ``[0, W)``: ``dt_bits`` unsigned, exact microseconds (the warp's time).
+* ``dt = t - t_start`` in ``[0, W)``: ``dt_bits`` unsigned, exact microseconds; the warp's time
+  is ``dt - warp_origin_us`` (the window start or its centre; signed when not 0).
 * ``tau = (dt * time_mult) >> time_shift``: ``T = time_bits`` unsigned, ``tau < 2**T`` proved,
   within one step of ``floor(dt * 2**T / W)``.
 * warp coefficients: signed fixed point, a :class:`CoeffFormat` each, loaded per window
@@ -295,7 +296,10 @@ class PipelineConfig:
     :attr:`time_shift`); ``warp`` (:class:`WarpFormat`, None: designed for the
     frame); ``cx_fx``, ``cy_fx`` (principal point with ``warp.coord_frac`` fraction bits, None:
     the frame centre); ``score``, ``count_min``, ``morphology`` (as in AlgorithmParams);
-    ``status_bits`` (width of the status counters, which saturate); ``name`` (preset name).
+    ``status_bits`` (width of the status counters, which saturate); ``name`` (preset name);
+    ``warp_origin_us`` (the warp's reference time, as an offset from the window start in
+    ``[0, W - 1]``: 0 warps to the window start as published, ``W // 2`` to its centre; the
+    WarpUnit's time is then the signed ``dt - warp_origin_us``, see :attr:`warp_dt_range`).
     """
 
     width: int
@@ -314,6 +318,7 @@ class PipelineConfig:
     morphology: str = "open"
     status_bits: int = 32
     name: str = "custom"
+    warp_origin_us: int = 0
 
     def __post_init__(self):
         _set = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -344,12 +349,14 @@ class PipelineConfig:
             # 2**SHIFT >= 2**bitlen(W) > W keeps |dt*M/2**SHIFT - dt*2**T/W| < 1/2.
             _set("time_shift", max((W * W).bit_length() - T, W.bit_length()))
         _set("time_shift", _check_int("time_shift", self.time_shift, 0, 40))
+        _set("warp_origin_us", _check_int("warp_origin_us", self.warp_origin_us, 0, W - 1))
         mult = self.time_mult
         if mult < 1 or ((W - 1) * mult) >> self.time_shift >= (1 << T):
             raise ValueError(f"time_shift must make tau = (dt * M) >> SHIFT < 2**{T} for "
                              f"dt < {W} (2**(SHIFT+T+1) > W*(W-1)), not {self.time_shift!r}")
         if self.warp is None:
-            _set("warp", WarpFormat.design(self.width, self.height, W))
+            _set("warp", WarpFormat.design(self.width, self.height,
+                                           _warp_span(W, self.warp_origin_us)))
         if not isinstance(self.warp, WarpFormat):
             raise ValueError(f"warp must be a WarpFormat, not {self.warp!r}")
         fp = self.warp.coord_frac
@@ -420,7 +427,7 @@ class PipelineConfig:
         kw = {"width": width, "height": height, "binning": params.binning,
               "window_us": int(params.window_us), "score": params.score,
               "count_min": int(params.count_min), "morphology": params.morphology,
-              "name": name}
+              "warp_origin_us": int(params.warp_origin_us), "name": name}
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)
@@ -450,7 +457,8 @@ class PipelineConfig:
                 if camera is not None:
                     fs = (float(camera.fx), float(camera.fy))
                     f_range = (min(f_range[0], *fs), max(f_range[1], *fs))
-            kw["warp"] = WarpFormat.design(w, h, window, order=3 if order is None else order,
+            span = _warp_span(window, int(kw.get("warp_origin_us", 0)))
+            kw["warp"] = WarpFormat.design(w, h, span, order=3 if order is None else order,
                                            max_rate=max_rate, f_range=f_range)
         if camera is not None:
             fp = kw["warp"].coord_frac
@@ -469,9 +477,9 @@ class PipelineConfig:
         if geo and "warp" not in changes:
             w = int(changes.get("width", self.width))
             h = int(changes.get("height", self.height))
-            changes["warp"] = WarpFormat.design(w, h, int(changes.get("window_us",
-                                                                      self.window_us)),
-                                                order=self.warp.order)
+            span = _warp_span(int(changes.get("window_us", self.window_us)),
+                              int(changes.get("warp_origin_us", self.warp_origin_us)))
+            changes["warp"] = WarpFormat.design(w, h, span, order=self.warp.order)
         new_fp = changes["warp"].coord_frac if changes.get("warp") else self.warp.coord_frac
         if {"width", "height"} & set(changes) or new_fp != self.warp.coord_frac:
             changes.setdefault("cx_fx", None)
@@ -502,6 +510,25 @@ class PipelineConfig:
     def dt_bits(self) -> int:
         """Unsigned width of ``dt = t - t_start`` in ``[0, W - 1]``."""
         return max(1, (self.window_us - 1).bit_length())
+
+    @property
+    def warp_dt_range(self) -> tuple[int, int]:
+        """``(lo, hi)``: the WarpUnit's time ``dt - warp_origin_us`` lies in ``[lo, hi]``."""
+        return -self.warp_origin_us, self.window_us - 1 - self.warp_origin_us
+
+    @property
+    def warp_dt_max(self) -> int:
+        """The largest ``|dt - warp_origin_us|``: the span the warp formats are designed for."""
+        lo, hi = self.warp_dt_range
+        return max(-lo, hi)
+
+    @property
+    def warp_dt_bits(self) -> tuple[int, bool]:
+        """``(bits, signed)`` of the WarpUnit's time: ``dt_bits`` unsigned when the origin is
+        the window start, else signed (two's complement, sign included)."""
+        if self.warp_origin_us == 0:
+            return self.dt_bits, False
+        return max(self.warp_origin_us, self.warp_dt_max).bit_length() + 1, True
 
     @property
     def tau_max(self) -> int:
@@ -610,7 +637,7 @@ class PipelineConfig:
         clamp (so ``X2 <= Lx`` proves the clamp inactive)."""
         wf = self.warp
         fp, fv, fg = wf.coord_frac, wf.vel_frac, wf.g_frac
-        dt = self.window_us - 1
+        dt = self.warp_dt_max
         if coeffs is None:
             mag = {n: -wf.format(n).raw_min for n in COEFF_NAMES}
         else:
@@ -693,6 +720,7 @@ class PipelineConfig:
             "x": (max(1, (self.width - 1).bit_length()), False),
             "y": (max(1, (self.height - 1).bit_length()), False),
             "dt": (self.dt_bits, False),
+            "warp_dt": self.warp_dt_bits,
             "time_mult": (self.time_mult.bit_length(), False),
             "dt_times_mult": (((self.window_us - 1) * self.time_mult).bit_length(), False),
             "tau": (self.time_bits, False),
@@ -756,6 +784,13 @@ def _ebr_lanes(pixels: int, bits: int) -> tuple[int, tuple[tuple[int, int], ...]
 
 def _round_half_up(v: float) -> int:
     return int(math.floor(v + 0.5))
+
+
+def _warp_span(window_us: int, origin_us: int) -> int:
+    """The window length whose ``dt`` range ``[0, span - 1]`` the warp formats are designed
+    for: ``max |dt - origin| + 1`` (W for the window start, about W / 2 for the centre)."""
+    w, o = int(window_us), int(origin_us)
+    return max(o, w - 1 - o) + 1
 
 
 def _rsr_bound(v: int, s: int) -> int:

@@ -149,10 +149,14 @@ class WarpResult:
 
 
 class WarpUnit:
-    """Per-event rotational warp to the window start, in fixed point (the RTL's WarpUnit).
+    """Per-event rotational warp to the warp's reference time, in fixed point (the RTL's
+    WarpUnit).
 
-    Per event (all arithmetic exact in integers except the named roundings; formats from
-    ``config.warp``, ``Fp = coord_frac``, ``Fv = vel_frac``, ``Fg = g_frac``):
+    Its time is ``dt - config.warp_origin_us`` (signed; ``dt`` is the event's window time in
+    ``[0, W)``): the window start when the origin is 0 (as published), its centre for
+    ``W // 2``. Below, ``dt`` means that warp time. Per event (all arithmetic exact in
+    integers except the named roundings; formats from ``config.warp``, ``Fp = coord_frac``,
+    ``Fv = vel_frac``, ``Fg = g_frac``):
 
     1. ``X0 = (x << Fp) - cx_fx``, ``Y0 = (y << Fp) - cy_fx``.
     2. Velocity at a point ``(X, Y)`` (the flow field divided by ``divisor``, px/us):
@@ -214,8 +218,9 @@ class WarpUnit:
         return vx, vy
 
     def warp(self, x, y, dt, coeffs: WindowCoeffs, trace: bool = False) -> WarpResult:
-        """Warp events at sensor ``x`` (column), ``y`` (row) and window time ``dt`` (us) with
-        one window's coefficients (the steps of the class docstring)."""
+        """Warp events at sensor ``x`` (column), ``y`` (row) and window time ``dt`` (us, from
+        the window start) with one window's coefficients (the steps of the class docstring;
+        the warp time is ``dt - config.warp_origin_us``)."""
         cfg = self.config
         cfg.check_coeffs(coeffs)
         x, y, dt = np.asarray(x), np.asarray(y), np.asarray(dt)
@@ -223,6 +228,9 @@ class WarpUnit:
             if v.ndim != 1 or v.shape != x.shape or v.dtype.kind not in "iu":
                 raise ValueError(f"{name} must be a 1-D integer array of {x.shape[0]} values, "
                                  f"not {v.dtype} of shape {v.shape}")
+        origin = cfg.warp_origin_us
+        if origin:
+            dt = dt.astype(np.int64) - origin
         tr: dict | None = {} if trace else None
         if trace:
             xw, yw = self._integrate(x.astype(np.int64), y.astype(np.int64),

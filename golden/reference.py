@@ -94,10 +94,12 @@ def _check_events(events: np.ndarray, t_start_us: int, window_us: int) -> np.nda
 
 def warp_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
                 warp: str = "pinhole", t_origin_us: int = 0,
-                omega_seed=None) -> tuple[np.ndarray, np.ndarray]:
+                omega_seed=None, reference_us: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Warped, unrounded float64 ``(x_new, y_new)`` (column, row) of a window's events.
 
-    ``pinhole`` uses ``dt = (t - t_start_us) * 1e-6`` s and ``omega_cam``; ``seed`` uses
+    ``pinhole`` uses ``dt = (t - t_start_us - reference_us) * 1e-6`` s (``reference_us``: the
+    warp's reference time after the window start, ``AlgorithmParams.warp_origin_us``: 0 as
+    published, ``W // 2`` for ``warp_reference="centre"``) and ``omega_cam``; ``seed`` uses
     ``t = (t - t_origin_us) * 1e-6`` s (seconds since the recording start, as published) and
     ``omega_seed`` (the raw mean gyro vector the published code feeds to Rodrigues; defaults to
     ``omega_cam``); ``none`` is the identity.
@@ -105,7 +107,7 @@ def warp_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
     x = events["x"].astype(np.float64)
     y = events["y"].astype(np.float64)
     if warp == "pinhole":
-        dt_s = (events["t"] - np.int64(t_start_us)).astype(np.float64) * 1e-6
+        dt_s = (events["t"] - np.int64(t_start_us + int(reference_us))).astype(np.float64) * 1e-6
         return warp_pinhole(x, y, dt_s, omega_cam, camera)
     if warp == "seed":
         t_s = (events["t"] - np.int64(t_origin_us)).astype(np.float64) * 1e-6
@@ -140,7 +142,8 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
     omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
     thr = params.window_threshold(float(np.linalg.norm(omega)))
 
-    xw, yw = warp_window(events, t_start_us, omega, camera, warp, t_origin_us, omega_seed)
+    xw, yw = warp_window(events, t_start_us, omega, camera, warp, t_origin_us, omega_seed,
+                         reference_us=params.warp_origin_us)
     with np.errstate(invalid="ignore"):
         xr = np.rint(xw)
         yr = np.rint(yw)

@@ -1,4 +1,5 @@
-"""WarpUnit: per-event rotational warp to the window start, fully pipelined, one event a clock.
+"""WarpUnit: per-event rotational warp to the window's reference time (its start, or its centre
+for ``config.warp_origin_us = W // 2``), fully pipelined, one event a clock.
 
 Golden twin: :class:`evcollide.golden.model.WarpUnit` (its docstring is the arithmetic; this
 block implements exactly its spec path ``_integrate``). Per event, with ``Fp = coord_frac``,
@@ -11,7 +12,8 @@ block implements exactly its spec path ``_integrate``). Per event, with ``Fp = c
    integer);
 3. stage points ``P = clamp(P0 - rshift_round(dt * sum w_i k_i, Fv - Fp + e), -L, L)``
    (RK2: one, RK3: two; Euler: none), small constant weights as shift-and-add;
-4. ``x' = rshift_round((x << Fv) - dt * sum f_i k_i, Fv)``, likewise ``y'``;
+4. ``x' = rshift_round((x << Fv) - dt * sum f_i k_i, Fv)``, likewise ``y'``; here ``dt`` is the
+   warp time ``dt - warp_origin_us`` (signed when the origin is not 0);
 5. in frame iff ``0 <= x' < acc_width * b`` and ``0 <= y' < acc_height * b``; out-of-frame
    events are dropped and counted; ``addr = (y' >> log2 b) * acc_width + (x' >> log2 b)``.
 
@@ -169,6 +171,13 @@ class WarpUnit(wiring.Component):
             return st
 
         # ---- input and stage 0 ------------------------------------------------------------
+        wdt_bits, wdt_signed = cfg.warp_dt_bits
+
+        def warp_time(dt):
+            if not cfg.warp_origin_us:
+                return dt, unsigned(wdt_bits)
+            return dt - Const(cfg.warp_origin_us, signed(wdt_bits)), signed(wdt_bits)
+
         i = self.i_stream
         ev = i.payload.data.event
         is_close = i.payload.kind == ItemKind.CLOSE
@@ -211,7 +220,8 @@ class WarpUnit(wiring.Component):
         st = stage(s0, {
             "x": (ev.x, unsigned(lay.x_bits)),
             "y": (ev.y, unsigned(lay.y_bits)),
-            "dt": (ev.dt, unsigned(lay.dt_bits)),
+            # The warp's time: dt from the window start, less the reference's offset.
+            "dt": warp_time(ev.dt),
             "tau": (ev.tau, unsigned(lay.tau_bits)),
             # Signed constants make the differences signed (unsigned - unsigned would wrap).
             "X0": ((ev.x << fp) - Const(cfg.cx_fx, signed(len(ev.x) + fp + 1)), bits("X0")),

@@ -112,7 +112,8 @@ def _warp_agreement(engine, events: np.ndarray, t_start_us: int, omega: np.ndarr
     cfg = engine.config
     dt = events["t"] - np.int64(t_start_us)
     wr = engine.pipeline.warp.warp(events["x"], events["y"], dt, engine.coeffs(omega))
-    fx, fy = warp_window(events, t_start_us, omega, camera, warp)
+    fx, fy = warp_window(events, t_start_us, omega, camera, warp,
+                         reference_us=cfg.warp_origin_us)
     cover_w, cover_h = cfg.acc_width * cfg.binning, cfg.acc_height * cfg.binning
     with np.errstate(invalid="ignore"):
         rx, ry = np.rint(fx), np.rint(fy)

@@ -60,6 +60,34 @@ def test_warp_matches_pinhole(preset):
                              f"({r.x[i]}, {r.y[i]}), float ({fx[i]:.3f}, {fy[i]:.3f})")
 
 
+@pytest.mark.parametrize("preset", ["davis240", "davis346"])
+def test_centre_reference_holds_long_windows(preset):
+    """50 ms windows at 10 rad/s: one RK3 step from the window start misses 99 % identical
+    pixels (an event is warped over up to 0.5 rad); from the window's centre (warp_reference
+    "centre", the longest warp halves) it meets it, and never more than 1 px away. The float
+    reference warps to the same centre."""
+    cam, b = CAMERAS[preset]
+    rng = np.random.default_rng(17)
+    n = 40_000
+    x, y = rng.integers(0, cam.width, n), rng.integers(0, cam.height, n)
+    dt = rng.integers(0, 50_000, n)
+    w = np.array([2.0, -3.0, 1.0]) * (10 / np.sqrt(14))
+    rate = {}
+    for ref in ("start", "centre"):
+        params = AlgorithmParams(window_us=50_000, warp_reference=ref)
+        cfg = PipelineConfig.from_params(params, cam)
+        assert cfg.warp_origin_us == (25_000 if ref == "centre" else 0)
+        r = WarpUnit(cfg).warp(x, y, dt, quantise_coeffs(cfg, w, cam))
+        fx, fy = warp_pinhole(x, y, (dt - cfg.warp_origin_us) * 1e-6, w, cam)
+        rx, ry = np.rint(fx), np.rint(fy)
+        inside = (rx >= 0) & (rx < cam.width) & (ry >= 0) & (ry < cam.height)
+        rate[ref] = float(np.mean(((r.x == rx) & (r.y == ry))[inside]))
+        if ref == "centre":
+            far = np.maximum(np.abs(r.x - rx), np.abs(r.y - ry))[inside]
+            assert far.max() <= 1, f"{preset}: {far.max()} px from the exact warp"
+    assert rate["start"] < 0.99 <= rate["centre"], rate
+
+
 def test_warp_order_choice():
     """Why RK3 is the default: at 10 rad/s on the HD camera, Euler and RK2 miss the target of
     99 % identical pixels that RK3 meets (docs/fixed-point.md, 'Warp order')."""

@@ -203,3 +203,27 @@ def test_stage_point_clamp(order):
     assert clamped > 0, "the test must drive some stage point into the clamp"
     got, _ = run_warp(cfg, wins)
     check(cfg, wins, got)
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_centre_reference_signed_warp_time(order):
+    # warp_origin_us = W // 2: the warp time dt - W/2 is signed; both ends of the window are
+    # driven at the corners (the largest |dt|), with stalls on both sides.
+    w = 10_000
+    cfg = PipelineConfig(width=16, height=12, window_us=w, warp_origin_us=w // 2,
+                         warp=WarpFormat.design(16, 12, w // 2 + 1, order=order))
+    assert cfg.warp_dt_bits == ((w // 2).bit_length() + 1, True)
+    rng = np.random.default_rng(40 + order)
+    wins = make_windows(cfg, rng, 6, 60, ["real", "extreme", "real", "zero"])
+    for c, x, y, dt, *_ in wins:
+        if len(x) > 8:
+            x[4:8] = [0, cfg.width - 1, 0, cfg.width - 1]
+            y[4:8] = [0, 0, cfg.height - 1, cfg.height - 1]
+            dt[:8] = 0
+    got, _ = run_warp(cfg, wins, src=Pacing(0.3, 3, 1), snk=Pacing(0.4, 6, 2))
+    check(cfg, wins, got)
+    # The golden twin really warps to the centre: an event at dt = W/2 stays where it is.
+    gw = GoldenWarp(cfg)
+    c = wins[0][0]
+    r = gw.warp(np.array([3, 9]), np.array([2, 7]), np.array([w // 2, w // 2]), c)
+    assert r.x.tolist() == [3, 9] and r.y.tolist() == [2, 7], (r.x, r.y)
