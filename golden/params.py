@@ -95,9 +95,11 @@ PROFILES: dict[str, AlgorithmParams] = {
     # camera is still, and b + a|omega| rises with the rotation rate (0.2 at 0.024 rad/s; 1, i.e.
     # nothing kept, from 0.04 rad/s = 2.3 deg/s), because no setting of these levers separates
     # the presets' slow objects from a compensated rotating background; 4x4 closing then
-    # opening; DBSCAN eps 20 px (the published 50 px merges objects on a 240 x 180 frame).
+    # opening; DBSCAN eps 20 px (the published 50 px merges objects on a 240 x 180 frame);
+    # events warped to the window's centre (one RK3 step stays exact to the pixel at 10 rad/s
+    # over 50 ms: docs/fixed-point.md, 'Warp reference').
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
-                               morphology="close_open", eps=20.0),
+                               morphology="close_open", eps=20.0, warp_reference="centre"),
 }
 
 
