@@ -14,7 +14,7 @@ shift register and emits ``h(r, c)`` (the 4-wide row operation) when input ``(r,
 the last column's ``h(r, W-1)`` is emitted with the first input of the next row (its window
 ends outside the frame), and the frame's final ``h`` on the next active cycle. A vertical stage
 keeps, per column, the three previous ``h`` rows in a line buffer (``lib.memory.Memory``,
-``width`` words of 3 bits, one synchronous read port and one write port) and emits output
+``width`` words of 3 bits, one asynchronous read port and one write port: LUT RAM) and emits output
 ``(r-1, c)`` when ``h(r, c)`` arrives. The frame's last row (whose window extends below the
 frame) is flushed from the line buffer in ``width`` cycles after the frame ends; that flush runs
 concurrently with row 0 of the next frame (which produces no output), so back-to-back frames
@@ -23,10 +23,14 @@ stream at one pixel a clock with no bubble.
 Timing:
 
 - throughput: one input and at most one output a clock; ``i_stream.ready`` is low only while
-  ``o_stream`` holds an untaken output (``ready`` follows ``o_stream.ready``: no internal stall);
+  the skid register holds an output (the output register held an untaken one when it was
+  made): ``ready`` is a flip-flop, not a function of ``o_stream.ready``, so chained stages
+  have no combinational ready path (they cut it for timing), and a sink that keeps up sees
+  no stall;
 - latency: output ``(r, c)`` leaves one clock after input ``(r+1, c+1)`` is taken (one row plus
   one pixel); the last row of a frame follows its last input by ``width + 2`` clocks;
-- backpressure: ``o_stream`` low ``ready`` freezes the block (nothing is lost, nothing skipped);
+- backpressure: ``o_stream`` low ``ready`` freezes the block one clock later, its last output
+  kept in the skid register (nothing is lost, nothing skipped);
 - reset clears position counters: a partial frame in flight is discarded.
 """
 
@@ -75,15 +79,17 @@ class _Morph4x4(wiring.Component):
         i, o = self.i_stream, self.o_stream
 
         # Line buffer: lb[c] = (h(r-1, c), h(r-2, c), h(r-3, c)) in bits 0, 1, 2 for the row r of
-        # the next h sample in column c. The read port is free-running (always enabled) and its
-        # address is the column the *next* cycle needs, so its data is ready when it is used.
-        # The column read (the next one needed) is never the column written in the same clock
-        # (W >= 2; during a flush the flush column stays ahead of the next frame's writes), so
-        # neither transparency nor read-during-write behaviour is needed: no_rw_check spares
-        # synthesis the collision emulation (see hdl/bank.py).
+        # the next h sample in column c. The read port is asynchronous and its address comes
+        # straight from registers (the flush column while flushing, else the next h sample's
+        # column), so the stall decision never reaches the memory's address: the memory maps
+        # to LUT RAM (TRELLIS_DPR16X4, read combinational) and its data feeds only the output
+        # and write-data logic. A read sees the memory before this clock's write, which is what
+        # a column's read-modify-write (read h rows r-1..r-3, write r..r-2) needs; the flush
+        # column is never the column written (the flush stays ahead of the next frame's row-0
+        # writes), and no_rw_check spares synthesis any collision logic (see hdl/bank.py).
         m.submodules.lb = lb = Memory(shape=3, depth=W, init=[], attrs={"no_rw_check": 1})
         wr = lb.write_port()
-        rd = lb.read_port()
+        rd = lb.read_port(domain="comb")
 
         # Input position of the next input pixel.
         r_in = Signal(range(H))
@@ -97,20 +103,40 @@ class _Morph4x4(wiring.Component):
         # Flush of the last output row of the previous frame: active, and its column.
         fl = Signal()
         fc = Signal(range(W))
+        # Position flags and successors kept in registers (updated with their counters), so
+        # that no compare or carry chain lies on the path from the stall decision to the line
+        # buffer's read address (a LUT RAM whose read is combinational up to its data
+        # register): in_first = (r_in, c_in) == (0, 0), c_last = c_in == W-1, r_last =
+        # r_in == H-1, hr0 = hr == 0, hc_last = hc == W-1, hc_p1 / fc_p1 = the column after
+        # hc / fc (0 after W-1), fc_last = fc == W-1.
+        in_first = Signal(init=1)
+        c_last = Signal()
+        r_last = Signal()
+        hr0 = Signal(init=1)
+        hc_last = Signal()
+        hc_p1 = Signal(range(W), init=1)
+        fc_last = Signal()
+        fc_p1 = Signal(range(W), init=1)
 
+        # Output: the register ``o`` plus a skid register. The block advances while the skid
+        # register is empty (a flip-flop), so neither ``i_stream.ready`` nor the line buffer's
+        # read address depends combinationally on ``o_stream.ready``: a chain of stages has no
+        # combinational ready path from its end to its start.
+        skid_valid = Signal()
+        skid_val = Signal()
         out_ok = Signal()
-        m.d.comb += out_ok.eq(~o.valid | o.ready)
+        m.d.comb += out_ok.eq(~skid_valid)
 
         # --- horizontal stage -----------------------------------------------------------
-        in_last = (r_in == H - 1) & (c_in == W - 1)
+        in_last = r_last & c_last
         # An input's own h emission: none for (0, 0); h(r-1, W-1) for column 0; else h(r, c-1).
-        in_emits = ~((r_in == 0) & (c_in == 0))
+        in_emits = ~in_first
         in_h = Mux(c_in == 0, self._op(sr[0], sr[1], sr[2], fill),
                    self._op(sr[0], sr[1], sr[2], i.payload))
         # Guard: while the flush runs only row-0 h samples (no vertical output) may be made.
         # With width, height >= 2 the flush (width clocks) always ends before row 1 needs it,
         # so this never stalls; it keeps the one-output-a-clock invariant explicit.
-        guard = fl & (hr != 0)
+        guard = fl & ~hr0
         take = Signal()
         m.d.comb += [
             i.ready.eq(out_ok & ~guard),
@@ -130,11 +156,12 @@ class _Morph4x4(wiring.Component):
                 m.d.sync += sr.eq(Cat(i.payload, fill, fill))
             with m.Else():
                 m.d.sync += sr.eq(Cat(i.payload, sr[0], sr[1]))
-            with m.If(c_in == W - 1):
-                m.d.sync += c_in.eq(0)
-                m.d.sync += r_in.eq(Mux(r_in == H - 1, 0, r_in + 1))
+            with m.If(c_last):
+                m.d.sync += [c_in.eq(0), c_last.eq(0), in_first.eq(r_last)]
+                m.d.sync += [r_in.eq(Mux(r_last, 0, r_in + 1)),
+                             r_last.eq(Mux(r_last, 0, r_in + 1) == H - 1)]
             with m.Else():
-                m.d.sync += c_in.eq(c_in + 1)
+                m.d.sync += [c_in.eq(c_in + 1), c_last.eq(c_in + 1 == W - 1), in_first.eq(0)]
 
         eof_next = Signal()
         m.d.comb += eof_next.eq(Mux(out_ok & eof_h, 0, eof_h) | take & in_last)
@@ -151,13 +178,11 @@ class _Morph4x4(wiring.Component):
         v_emit = Signal()
         v_val = Signal()
         with m.If(h_emit):
-            with m.If(hc == W - 1):
-                m.d.comb += hc_next.eq(0)
+            m.d.comb += hc_next.eq(hc_p1)
+            with m.If(hc_last):
                 m.d.comb += hr_next.eq(Mux(hr == H - 1, 0, hr + 1))
-            with m.Else():
-                m.d.comb += hc_next.eq(hc + 1)
             m.d.comb += [wr.addr.eq(hc), wr.en.eq(1)]
-            with m.If(hr == 0):
+            with m.If(hr0):
                 m.d.comb += wr.data.eq(Cat(h_val, fill, fill))
             with m.Else():
                 m.d.comb += [
@@ -172,18 +197,32 @@ class _Morph4x4(wiring.Component):
                 v_emit.eq(1),
                 v_val.eq(self._op(b0, b1, b2, fill)),
             ]
-            with m.If(fc == W - 1):
-                m.d.comb += [fl_next.eq(0), fc_next.eq(0)]
-            with m.Else():
-                m.d.comb += fc_next.eq(fc + 1)
+            m.d.comb += fc_next.eq(fc_p1)
+            with m.If(fc_last):
+                m.d.comb += fl_next.eq(0)
         m.d.sync += [hc.eq(hc_next), hr.eq(hr_next), fl.eq(fl_next), fc.eq(fc_next)]
-        m.d.comb += rd.addr.eq(Mux(fl_next, fc_next, hc_next))
+        m.d.sync += [
+            hr0.eq(hr_next == 0),
+            hc_last.eq(hc_next == W - 1),
+            hc_p1.eq(Mux(hc_next == W - 1, 0, hc_next + 1)),
+            fc_last.eq(fc_next == W - 1),
+            fc_p1.eq(Mux(fc_next == W - 1, 0, fc_next + 1)),
+        ]
+        m.d.comb += rd.addr.eq(Mux(fl, fc, hc))
 
-        # --- output register ------------------------------------------------------------
-        with m.If(o.ready):
-            m.d.sync += o.valid.eq(0)
-        with m.If(v_emit):
-            m.d.sync += [o.valid.eq(1), o.payload.eq(v_val)]
+        # --- output register and skid register --------------------------------------------
+        # v_emit happens only while the skid register is empty. An output made while ``o``
+        # holds an untaken one goes to the skid register; when ``o`` is taken (or empty) it
+        # reloads from the skid register first, else from this clock's output.
+        with m.If(~o.valid | o.ready):
+            with m.If(skid_valid):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(skid_val), skid_valid.eq(0)]
+            with m.Elif(v_emit):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(v_val)]
+            with m.Else():
+                m.d.sync += o.valid.eq(0)
+        with m.Elif(v_emit):
+            m.d.sync += [skid_valid.eq(1), skid_val.eq(v_val)]
         return m
 
 
