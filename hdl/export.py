@@ -37,7 +37,7 @@ import sys
 from pathlib import Path
 
 from amaranth.back import verilog
-from amaranth.hdl import Const, Shape
+from amaranth.hdl import Const, Shape, Value
 from amaranth.lib import data, wiring
 
 from evcollide.golden.config import PRESETS, PipelineConfig
@@ -114,16 +114,23 @@ def _builtin_yosys():
 def export_verilog(config_or_preset, path, *, name: str | None = None, **pipeline_args) -> dict:
     """Write the EventPipeline of ``config_or_preset`` to ``path`` as Verilog.
 
-    ``pipeline_args`` go to :class:`EventPipeline` (``overflow``, ``input_fifo_depth``,
-    ``lanes``, ``t_bits``). Returns ``{"module": name, "path": str, "ports": port_map(...),
+    ``pipeline_args`` go to :class:`EventPipeline` (``overflow``: ``stall`` or ``drop``, where
+    the module has no ``i_stream__ready`` port; ``input_fifo_depth``, ``lanes``,
+    ``t_bits``). Returns ``{"module": name, "path": str, "ports": port_map(...),
     "config": the PipelineConfig}``.
     """
     cfg = resolve_config(config_or_preset)
     module = name or f"evcollide_{cfg.name}"
     top = EventPipeline(cfg, **pipeline_args)
     ports = port_map(top)
+    # The ports are given explicitly, in signature order, without the constant members: with
+    # ``overflow="drop"`` the input stream's ``ready`` is the constant 1, and letting
+    # verilog.convert collect a Component's ports itself fails on it (TypeError: not a
+    # Signal). ``clk`` and ``rst`` are added by the conversion (the sync domain).
+    signals = [Value.cast(value) for _, _, value in top.signature.flatten(top)
+               if not isinstance(value, Const)]
     with _builtin_yosys():
-        text = verilog.convert(top, name=module, strip_internal_attrs=True)
+        text = verilog.convert(top, name=module, ports=signals, strip_internal_attrs=True)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(text)

@@ -10,6 +10,7 @@ import pytest
 
 from evcollide.golden.config import PipelineConfig
 from evcollide.hdl.export import export_verilog, port_map, resolve_config
+from evcollide.hdl.pipeline import OVERFLOW_MODES
 
 # Warnings waived, and why. Each is an idiom of the Verilog that Yosys's write_verilog makes from
 # Amaranth's RTLIL, not a property of the design (whose widths and behaviour the amaranth.sim
@@ -108,3 +109,43 @@ def test_drop_mode_ports_and_errors(tmp_path):
     with pytest.raises(ValueError, match=r"config must be a PipelineConfig or a preset name, "
                                          r"not 3"):
         resolve_config(3)
+
+
+def header_ports(text: str, module: str) -> list[str]:
+    """The port names of ``module``'s header in Yosys's Verilog."""
+    m = re.search(rf"^module {re.escape(module)}\(([^)]*)\);", text, re.M)
+    assert m, f"no header of module {module}"
+    return [p.strip() for p in m.group(1).split(",")]
+
+
+@pytest.mark.parametrize("overflow", OVERFLOW_MODES)
+def test_every_overflow_mode_exports_and_lints(overflow, tmp_path):
+    """export_verilog works in every overflow mode (drop: the always-ready input's constant
+    ready is not a port) and the module header holds exactly port_map's ports."""
+    env = verilator()
+    cfg = PipelineConfig(width=16, height=12, morphology="close_open")
+    info = export_verilog(cfg, tmp_path / "top.v", overflow=overflow)
+    path = tmp_path / f"{info['module']}.v"
+    shutil.move(info["path"], path)
+    text = path.read_text()
+    got = sorted(header_ports(text, info["module"]))
+    want = sorted(p["name"] for p in info["ports"])
+    assert got == want, f"{overflow}: header ports {got}, port_map {want}"
+    assert ("i_stream__ready" in got) == (overflow == "stall"), \
+        f"{overflow}: i_stream__ready in the header is {'i_stream__ready' in got}"
+    for p in info["ports"]:
+        decl = re.search(rf"^  (input|output) (?:\[(\d+):0\] )?{p['name']};", text, re.M)
+        assert decl, f"{overflow}: port {p['name']} not declared"
+        width = int(decl.group(2)) + 1 if decl.group(2) else 1
+        assert (decl.group(1), width) == ({"in": "input", "out": "output"}[p["dir"]],
+                                          p["width"]), \
+            f"{overflow}: port {p['name']} is {decl.group(1)} [{width}], port_map " \
+            f"{p['dir']} [{p['width']}]"
+    r = lint(path, env)
+    assert r.returncode == 0 and "%Warning" not in r.stderr, \
+        f"{overflow}: verilator lint:\n{r.stderr[-4000:]}"
+
+
+def test_unknown_overflow_mode_is_rejected(tmp_path):
+    with pytest.raises(ValueError, match=r"overflow must be one of stall, drop, not 'spill'"):
+        export_verilog(PipelineConfig(width=16, height=12), tmp_path / "x.v", overflow="spill")
