@@ -2,13 +2,19 @@
 
 Usage::
 
-    evcollide cosim RECORDING [detect's input and algorithm options] [--clock-mhz 100]
-                    [--overflow stall|drop] [--no-pace] [--json OUT]
+    evcollide cosim RECORDING [detect's input and algorithm options] [--activity-us US]
+                    [--polarity P] [--clock-mhz 100] [--overflow stall|drop]
+                    [--geometry sim|board] [--no-pace] [--json OUT]
     evcollide cosim --preset NAME [--seed N] [--duration S] [...]
 
 The recording is cut into windows as ``detect`` does (same readers, camera, angular velocity
 and coefficients: :func:`evcollide.host.coeffs.window_coeffs`, the ``golden`` engine's
-configuration). Each window goes through :class:`~evcollide.golden.model.GoldenPipeline` and
+configuration), and the host-side filters of ``detect`` (``--activity-us``, ``--polarity``:
+:class:`evcollide.host.filters.EventFilter`) are applied to each window's events as
+``detect`` applies them, before both the golden model and the RTL (``--adaptive-window`` is
+rejected: the hardware cuts fixed windows). ``--geometry``: the simulated banks' block
+structure (:mod:`evcollide.sim.verilog`; ``sim`` by default, ``board`` for the exact text of
+``evcollide verilog``). Each window goes through :class:`~evcollide.golden.model.GoldenPipeline` and
 through the RTL on the fast harness (:class:`~evcollide.sim.session.RtlSession`), in three
 runs, each one continuous simulation of the whole recording from reset (a tick at each
 window's end closes it, as a decoder's time word would; the first item is offered ``offset``
@@ -37,7 +43,8 @@ equal. The exit status is 1 when any window differs in any run, else 0 (2 on bad
 every command).
 
 ``--json OUT`` writes ``{"windows": [{"index", "identical", "cycles", "events", ...}],
-"identical", "clock_mhz", "stall_cycles", "dropped", "burst_cycles_per_event", ...}``; a
+"identical", "clock_mhz", "stall_cycles", "dropped", "burst_cycles_per_event", "geometry",
+"event_filter", "filtered_out", ...}``; a
 window's ``cycles`` are the ``windows`` run's clocks from the first offer of its items to the
 transfer of its closing tick (its events, the close, and any coefficient wait).
 """
@@ -80,12 +87,17 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
     p.add_argument("--frame", default=None, help="sensor size WxH")
     _add_algorithm_options(p)
+    from evcollide.host.evaluate import add_future_options
+    add_future_options(p)
     p.add_argument("--max-windows", type=int, default=None)
     p.add_argument("--clock-mhz", type=float, default=100.0,
                    help="RTL clock of the paced run (100 MHz)")
     p.add_argument("--overflow", default="stall",
                    help="input of the paced run: stall (backpressure, default) or drop "
                         "(always ready, 16-entry FIFO, drops counted)")
+    p.add_argument("--geometry", default="sim",
+                   help="bank blocks of the simulated RTL: sim (one memory per bank, default) "
+                        "or board (the board's EBR blocks, the exact `evcollide verilog` text)")
     p.add_argument("--no-pace", action="store_true", help="skip the paced run")
     p.add_argument("--json", default=None, help="write the comparison and timing as JSON")
     p.add_argument("--quiet", action="store_true", help="no per-window lines")
@@ -223,10 +235,13 @@ def _due(t_us, t0: int, f_mhz: float, offset: int) -> np.ndarray:
 
 
 def cosim_windows(config, windows, coeffs, *, clock_mhz: float = 100.0, pace: bool = True,
-                  overflow: str = "stall", golden=None, log=None) -> CosimResult:
+                  overflow: str = "stall", geometry: str = "sim", golden=None,
+                  log=None) -> CosimResult:
     """Run ``windows`` (``host.windows.Window`` list, in order from 0, with their
     ``WindowCoeffs`` in ``coeffs``) through the golden model and the RTL; ``golden``:
-    precomputed GoldenWindows. Three RTL runs, each one continuous simulation from reset:
+    precomputed GoldenWindows; ``geometry``: the simulated banks' block structure
+    (:data:`evcollide.sim.verilog.GEOMETRIES`). Three RTL runs, each one continuous simulation
+    from reset:
 
     * ``burst``: every item back to back, all queued at once (windows pipelined: window k+1
       accumulates while window k is scanned; a close that finds the other bank still being
@@ -259,7 +274,7 @@ def cosim_windows(config, windows, coeffs, *, clock_mhz: float = 100.0, pace: bo
         totals[1] += s.sim.cpu_seconds
         totals[2] += s.sim.sim_seconds
 
-    build = build_fastsim(config, log=log)
+    build = build_fastsim(config, geometry=geometry, log=log)
     with RtlSession(config, build=build) as s:
         for w, c in zip(windows, coeffs):
             s.feed(w.index, w.t_start_us, w.events, c,
@@ -280,7 +295,7 @@ def cosim_windows(config, windows, coeffs, *, clock_mhz: float = 100.0, pace: bo
         account(s)
     if pace:
         pb = build if overflow == "stall" else build_fastsim(config, overflow=overflow,
-                                                             log=log)
+                                                             geometry=geometry, log=log)
         with RtlSession(config, build=pb) as s:
             for w, c in zip(windows, coeffs):
                 s.feed(w.index, w.t_start_us, w.events, c,
@@ -319,8 +334,11 @@ def run_cosim(args) -> int:
     from evcollide.host.cli import _camera, _omega_source, _params
     from evcollide.host.cluster import cluster_mask
     from evcollide.host.coeffs import window_coeffs
+    from evcollide.host.evaluate import future_config
     from evcollide.host.pipeline import frame_checked
-    from evcollide.host.windows import WindowStats, iter_windows
+    from evcollide.host.windows import Window, WindowStats, iter_windows
+
+    from .verilog import GEOMETRIES
 
     from .toolchain import ToolchainError
 
@@ -335,8 +353,15 @@ def run_cosim(args) -> int:
         raise InputError.option("--overflow", f"must be stall or drop, not {args.overflow!r}")
     if args.max_windows is not None and args.max_windows < 1:
         raise InputError.option("--max-windows", f"must be >= 1, not {args.max_windows}")
+    if args.geometry not in GEOMETRIES:
+        raise InputError.option("--geometry", f"must be one of {', '.join(GEOMETRIES)}, not "
+                                f"{args.geometry!r}")
+    if args.adaptive_window is not None:
+        raise InputError.option("--adaptive-window", "needs --engine float (the hardware cuts "
+                                "fixed windows); cosim takes the filters only")
     rec = _recording(args)
     cam = _camera(args, rec)
+    filt = future_config(args, cam, params)["event_filter"]
     omega = _omega_source(args, rec, cam, params)
     if args.warp == "pinhole":
         if not omega.available:
@@ -352,11 +377,15 @@ def run_cosim(args) -> int:
         raise InputError(f"cosim: {e}") from None
     stats = WindowStats()
     src = frame_checked(rec.chunks(), cam.width, cam.height, rec.where)
-    windows, coeffs = [], []
+    windows, coeffs, filtered = [], [], []
     for n, win in enumerate(iter_windows(src, params.window_us, source=str(rec.path),
                                          origin_kind=rec.origin_kind, stats=stats)):
         if args.max_windows is not None and n >= args.max_windows:
             break
+        if filt is not None:  # as detect does: windows cut from the raw stream, then filtered
+            kept = filt(win.events)
+            filtered.append(int(win.events.shape[0]) - int(kept.shape[0]))
+            win = Window(win.index, win.t_start_us, win.t_end_us, kept)
         windows.append(win)
         coeffs.append(window_coeffs(config, params, cam,
                                     omega.camera_omega(win.t_start_us, win.t_end_us),
@@ -372,10 +401,12 @@ def run_cosim(args) -> int:
     t_gold = time.perf_counter() - t
     try:
         res = cosim_windows(config, windows, coeffs, clock_mhz=args.clock_mhz,
-                            pace=not args.no_pace, overflow=args.overflow, golden=golden,
-                            log=log)
+                            pace=not args.no_pace, overflow=args.overflow,
+                            geometry=args.geometry, golden=golden, log=log)
     except ToolchainError as e:
         raise InputError(f"cosim: {e}".splitlines()[0]) from None
+    except ValueError as e:  # the session's checks of what it is fed
+        raise InputError(f"cosim: {e}") from None
     # Detections of each mask, as detect clusters them.
     def dets(mask):
         return cluster_mask(mask, eps=params.eps, min_samples=params.min_samples,
@@ -397,6 +428,11 @@ def run_cosim(args) -> int:
     doc["omega_source"] = omega.kind
     doc["detections"] = int(n_dets)
     doc["golden_seconds"] = round(t_gold, 3)
+    doc["geometry"] = args.geometry
+    doc["event_filter"] = filt.describe() if filt is not None else "none"
+    doc["filtered_out"] = int(sum(filtered))
+    for row, f in zip(doc["windows"], filtered):
+        row["filtered_out"] = f
     if not quiet:
         for row in doc["windows"]:
             pace = ""
@@ -426,7 +462,11 @@ def _summary(doc: dict) -> None:
     same = sum(r["identical"] for r in doc["windows"])
     bpe = doc["burst_cycles_per_event"]
     print(f"cosim: {n} windows, {same} identical ({'all' if same == n else 'NOT all'}), "
-          f"{doc['burst_events']} events, {doc['detections']} detections")
+          f"{doc['burst_events']} events, {doc['detections']} detections, "
+          f"{doc['geometry']} bank geometry")
+    if doc["event_filter"] != "none":
+        print(f"  host filters ({doc['event_filter']}): {doc['filtered_out']} events removed "
+              f"before the golden model and the RTL")
     if bpe is not None:
         print(f"  back to back: {bpe:.4f} clocks per event inside windows (largest window "
               f"{doc['burst_max_window_events']} events, worst window "

@@ -23,6 +23,7 @@ is always ready.
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import shutil
 import subprocess
@@ -35,16 +36,18 @@ import numpy as np
 from evcollide.golden.config import PipelineConfig
 from evcollide.hdl.layouts import MaskWordKind, layouts
 
-from .toolchain import PCH_FIX, ToolchainError, build_root, content_hash, fresh_dir, sim_env
-from .verilog import TOP_NAME, export_top
+from .toolchain import (PCH_FIX, REPO, ToolchainError, build_root, content_hash, fresh_dir,
+                        sim_env)
+from .verilog import GEOMETRIES, TOP_NAME, export_top, geometry_lanes, strip_zero_memory_init
 
 __all__ = ["HARNESS_CPP", "FastBuild", "RunResult", "FastSim", "build_fastsim"]
 
 HARNESS_CPP = Path(__file__).resolve().parent / "harness" / "harness.cpp"
 _MAGIC = 0x50534552
 #: Verilator and C++ options of the fast build: speed over compile time, no X propagation
-#: work (the design resets or initialises every register; Amaranth memories have init values).
-_VERILATOR_FLAGS = ("-O3", "--x-assign", "fast", "--x-initial", "fast", "--noassert",
+#: work (the design resets or initialises every register), every variable without an initial
+#: value zero (``--x-initial 0``: the memories, whose all-zero initial blocks are stripped).
+_VERILATOR_FLAGS = ("-O3", "--x-assign", "fast", "--x-initial", "0", "--noassert",
                     "-Wno-fatal", "-Wno-lint", "-Wno-style", "-Wno-UNOPTFLAT")
 _OPT_FAST = "-O2"
 
@@ -57,7 +60,8 @@ def _nw(bits: int) -> int:
 class FastBuild:
     """A finished build: ``binary`` (the harness executable), ``config``, ``overflow``,
     ``widths`` (port name -> bits), ``build_dir``, ``seconds`` (0 when taken from the cache),
-    ``key`` (the cache hash)."""
+    ``key`` (the cache hash), ``geometry`` (the banks' block structure, ``sim`` or ``board``:
+    :data:`evcollide.sim.verilog.GEOMETRIES`)."""
 
     binary: Path
     config: PipelineConfig
@@ -66,6 +70,7 @@ class FastBuild:
     build_dir: Path
     seconds: float
     key: str
+    geometry: str = "sim"
 
 
 def _header(config: PipelineConfig, widths: dict, has_ready: bool) -> str:
@@ -88,22 +93,23 @@ def _header(config: PipelineConfig, widths: dict, has_ready: bool) -> str:
 
 
 def build_fastsim(config: PipelineConfig, *, overflow: str = "stall",
-                  input_fifo_depth: int = 16, jobs: int | None = None,
+                  input_fifo_depth: int = 16, geometry: str = "sim", jobs: int | None = None,
                   log=None) -> FastBuild:
     """Build (or take from the cache) the harness for ``config``; see the module docstring.
+
+    ``geometry``: the accumulator banks' block structure (:mod:`evcollide.sim.verilog`):
+    ``sim`` (default: one memory per bank, the simulation speed independent of the frame) or
+    ``board`` (the board's EBR blocks, exactly the Verilog of ``evcollide verilog``).
     ``log``: a callable for progress lines (e.g. ``print``). Raises ToolchainError with the
-    tail of the build log when Verilator or the compiler fails."""
+    tail of the build log when Verilator or the compiler fails, ValueError for a geometry
+    name not in :data:`~evcollide.sim.verilog.GEOMETRIES`."""
+    if geometry not in GEOMETRIES:
+        raise ValueError(f"geometry must be one of {', '.join(GEOMETRIES)}, not {geometry!r}")
+    lanes = geometry_lanes(config, geometry)
     root = build_root() / "fast"
     root.mkdir(parents=True, exist_ok=True)
-    stage = root / f"export-{os.getpid()}-{time.monotonic_ns()}"
-    try:
-        info = export_top(config, stage / "top.v", probes=True, overflow=overflow,
-                          input_fifo_depth=input_fifo_depth)
-        widths = {p["name"]: p["width"] for p in info["ports"]}
-        header = _header(config, widths, "i_stream__ready" in widths)
-        vtext = (stage / "top.v").read_text()
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+    vtext, widths = _export(root, config, overflow, input_fifo_depth, lanes)
+    header = _header(config, widths, "i_stream__ready" in widths)
     if widths["i_stream__payload"] > 64 or widths["o_stream__payload"] > 64:
         raise ToolchainError("the fast harness packs input and output words in 64 bits, not "
                              f"{widths['i_stream__payload']} / {widths['o_stream__payload']}")
@@ -114,7 +120,7 @@ def build_fastsim(config: PipelineConfig, *, overflow: str = "stall",
     with open(root / f"{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if (d / "ok").exists() and binary.exists():
-            return FastBuild(binary, config, overflow, widths, d, 0.0, key)
+            return FastBuild(binary, config, overflow, widths, d, 0.0, key, geometry)
         t0 = time.perf_counter()
         fresh_dir(d)
         (d / "top.v").write_text(vtext)
@@ -128,7 +134,7 @@ def build_fastsim(config: PipelineConfig, *, overflow: str = "stall",
                str(d / "harness.cpp"), str(d / "top.v")]
         if log:
             log(f"building the fast RTL simulation for {config.acc_width}x{config.acc_height}"
-                f" ({overflow}) in {d} ...")
+                f" ({overflow}, {geometry} banks) in {d} ...")
         with open(d / "build.log", "w") as f:
             r = subprocess.run(cmd, cwd=d, env=sim_env(), stdout=f, stderr=subprocess.STDOUT)
         if r.returncode != 0 or not binary.exists():
@@ -136,7 +142,47 @@ def build_fastsim(config: PipelineConfig, *, overflow: str = "stall",
             raise ToolchainError(f"Verilator build of the fast harness failed (exit "
                                  f"{r.returncode}), log {d / 'build.log'}:\n{tail}")
         (d / "ok").write_text(" ".join(cmd) + "\n")
-        return FastBuild(binary, config, overflow, widths, d, time.perf_counter() - t0, key)
+        return FastBuild(binary, config, overflow, widths, d, time.perf_counter() - t0, key,
+                         geometry)
+
+
+def _source_key() -> str:
+    """Hash of every source the exported Verilog depends on: ``hdl/`` and ``golden/`` (the
+    configuration and layouts), ``sim/verilog.py`` and the Amaranth version."""
+    import amaranth
+    files = sorted(p for d in ("hdl", "golden") for p in (REPO / d).rglob("*.py"))
+    files.append(Path(__file__).resolve().parent / "verilog.py")
+    parts = [amaranth.__version__]
+    for f in files:
+        parts += [str(f.relative_to(REPO)), f]
+    return content_hash(*parts)
+
+
+def _export(root: Path, config, overflow, input_fifo_depth, lanes) -> tuple[str, dict]:
+    """The probed top level's Verilog (zero memory inits stripped) and port widths, cached in
+    ``root/export`` by a hash of the sources (:func:`_source_key`) and the elaboration
+    arguments: elaborating and converting a large frame takes Amaranth and Yosys tens of
+    seconds (600 x 476: about 30 s, most of it the memories' init values)."""
+    key = content_hash(_source_key(), repr(config), overflow, str(input_fifo_depth),
+                       repr(lanes))
+    cache = root / "export"
+    cache.mkdir(parents=True, exist_ok=True)
+    vpath, wpath = cache / f"{key}.v", cache / f"{key}.json"
+    if vpath.exists() and wpath.exists():
+        return vpath.read_text(), json.loads(wpath.read_text())
+    stage = root / f"export-{os.getpid()}-{time.monotonic_ns()}"
+    try:
+        info = export_top(config, stage / "top.v", probes=True, overflow=overflow,
+                          input_fifo_depth=input_fifo_depth, lanes=lanes)
+        widths = {p["name"]: p["width"] for p in info["ports"]}
+        vtext, _ = strip_zero_memory_init((stage / "top.v").read_text())
+        for path, text in ((vpath, vtext), (wpath, json.dumps(widths))):
+            tmp = stage / path.name
+            tmp.write_text(text)
+            os.replace(tmp, path)  # atomic: concurrent builders see all or nothing
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return vtext, widths
 
 
 _VERSION: list[str] = []

@@ -18,8 +18,15 @@ set of window k+1 may be queued while window k runs), then collects finished win
 
 Pacing: every queued item carries the earliest clock it may be offered (``due``); 0 for all
 is back to back (``burst``); the recording's own pace at ``f`` MHz is
-``due = (t - t_origin) * f``. Windows must be fed in order from window 0, whose first event
-sets the RTL's time origin (the RTL ignores ticks before its first event).
+``due = (t - t_origin) * f``. Windows must be fed in order from window 0, whose start is the
+RTL's time origin. The RTL takes its origin from its first event (it ignores ticks before
+it), so when window 0 does not begin with an event at its start (a host-side filter removed
+it, or the window is empty) the session sends an *origin marker* first: an event at the
+window's start on a row (else a column) outside the frame, which the WindowClock counts as
+invalid (``events_in``, ``out_of_frame``, ``dropped``) and never stores; window 0's status
+is reported without it, and its event clocks exclude it. (A frame whose size fills the
+port's coordinate widths, such as 256 rows on an 8-bit row field, has no such coordinate:
+ValueError.)
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from evcollide.golden.config import PipelineConfig, WindowCoeffs
+from evcollide.golden.types import EVENT_DTYPE
 from evcollide.hdl.codec import DecodedWindow, coeff_word, decode_mask_words, event_words
 from evcollide.hdl.layouts import InputKind, MaskWordKind, ScoreMode, layouts
 
@@ -77,15 +85,18 @@ class RtlSession:
     ``config``: the pipeline; ``overflow`` / ``input_fifo_depth``: the top level's input mode;
     ``score`` / ``count_min``: the run-time inputs (default: the config's). ``build``: an
     existing :class:`FastBuild` of the same configuration (default: built or taken from the
-    cache). ``log``: progress lines (the build message).
+    cache); ``geometry``: the banks' block structure of that build (``sim`` or ``board``, see
+    :mod:`evcollide.sim.verilog`). ``log``: progress lines (the build message).
     """
 
     def __init__(self, config: PipelineConfig, *, overflow: str = "stall",
                  input_fifo_depth: int = 16, score: str | None = None,
-                 count_min: int | None = None, build: FastBuild | None = None, log=None):
+                 count_min: int | None = None, build: FastBuild | None = None,
+                 geometry: str = "sim", log=None):
         self.config = config
         self.build = build or build_fastsim(config, overflow=overflow,
-                                            input_fifo_depth=input_fifo_depth, log=log)
+                                            input_fifo_depth=input_fifo_depth,
+                                            geometry=geometry, log=log)
         self.sim = FastSim(self.build)
         lay = layouts(config)
         self._c_bits = lay.count_bits
@@ -112,6 +123,7 @@ class RtlSession:
         self._bits = np.zeros(0, np.uint64)
         self._scanned = 0       # non-empty windows whose probe block was consumed
         self._events: dict[int, int] = {}
+        self._marked: set[int] = set()  # windows fed with an origin marker in front
         self.stall_cycles = 0
         self.last = None
 
@@ -141,15 +153,14 @@ class RtlSession:
                              f"not {index}")
         cfg = self.config
         n = int(events.shape[0])
+        marker = None
         if index == 0:
-            if n == 0:
-                raise ValueError("window 0 must hold an event (its first event sets the RTL's "
-                                 "time origin)")
             self.t_origin_us = int(t_start_us)
-            if int(events["t"][0]) != self.t_origin_us:
-                raise ValueError(f"window 0 starts at {t_start_us} us but its first event is "
-                                 f"at {int(events['t'][0])} us: the RTL's time origin is its "
-                                 f"first event")
+            if n and int(events["t"][0]) < self.t_origin_us:
+                raise ValueError(f"window 0 starts at {t_start_us} us but holds an event at "
+                                 f"{int(events['t'][0])} us")
+            if n == 0 or int(events["t"][0]) != self.t_origin_us:
+                marker = self._origin_marker(int(t_start_us))
         words = np.empty(n + 1, np.uint64)
         if n:
             words[:n] = np.asarray(event_words(cfg, events), dtype=np.uint64)
@@ -159,12 +170,34 @@ class RtlSession:
             d[:n] = np.asarray(due, np.uint64)
         if tick_due is not None:
             d[n] = np.uint64(tick_due)
+        if marker is not None:
+            words = np.concatenate([np.array([marker], np.uint64), words])
+            d = np.concatenate([d[:1], d])  # offered with the first item
+            self._marked.add(index)
         self.sim.send_coeffs([coeff_word(cfg, coeffs)])
         self.sim.send_items(words, d)
-        self._span[index] = (self._queued, n + 1)
-        self._queued += n + 1
+        self._span[index] = (self._queued, words.shape[0])
+        self._queued += words.shape[0]
         self._events[index] = n
         self.fed += 1
+
+    def _origin_marker(self, t_us: int) -> int:
+        """The ``event_in`` word of the origin marker at ``t_us``: an event on a row (else a
+        column) the port can carry but the frame lacks, which the WindowClock counts as
+        ``invalid`` after taking its time as the origin."""
+        cfg = self.config
+        lay = layouts(cfg)
+        if (1 << lay.y_bits) > cfg.height:
+            x, y = 0, cfg.height
+        elif (1 << lay.x_bits) > cfg.width:
+            x, y = cfg.width, 0
+        else:
+            raise ValueError(f"window 0 has no event at its start ({t_us} us) and the "
+                             f"{cfg.width}x{cfg.height} frame fills the event port's "
+                             f"coordinates, so no origin marker can be sent")
+        ev = np.zeros(1, EVENT_DTYPE)
+        ev["t"], ev["x"], ev["y"] = t_us, x, y
+        return int(event_words(cfg, ev)[0])
 
     # ---- collecting ---------------------------------------------------------------------------
     def collect(self, upto: int | None = None, max_cycles: int = 1 << 40) -> list[RtlWindow]:
@@ -221,7 +254,8 @@ class RtlSession:
         if start + n > self._in_cyc.shape[0]:
             raise RuntimeError(f"window {index} left the RTL before its items were taken")
         cyc = self._in_cyc[start:start + n]
-        return cyc[:-1], int(cyc[-1]), int(self._in_wait[start:start + n].sum())
+        first = 1 if index in self._marked else 0  # the origin marker is not an event
+        return cyc[first:-1], int(cyc[-1]), int(self._in_wait[start:start + n].sum())
 
     def _window(self, d: DecodedWindow, done_cycle: int) -> RtlWindow:
         cfg = self.config
@@ -247,6 +281,11 @@ class RtlSession:
         if d.pixels.shape[0]:
             mask[d.pixels[:, 0] * w + d.pixels[:, 1]] = True
         ev_cyc, close, stall = self._item_cycles(d.index)
+        if d.index in self._marked:
+            # The origin marker entered window 0 as an invalid event: not one of its events.
+            for f in ("events_in", "out_of_frame", "dropped"):
+                d.status[f] = int(d.status[f]) - 1
+            self._marked.discard(d.index)
         return RtlWindow(index=d.index, pixels=d.pixels, status=d.status,
                          mask=mask.reshape(h, w), count=count.reshape(h, w),
                          time_sum=tsum.reshape(h, w), score_mask=score.reshape(h, w),

@@ -23,12 +23,28 @@
   The probes only read signals, so the pipeline behaves exactly as the exported top level
   (the cocotb tests run on the plain export; the fast path compares its masks and status to
   the golden model on every window as well).
+
+* Bank geometry (:data:`GEOMETRIES`): ``board`` elaborates the accumulator banks as the board
+  does (``PipelineConfig.memory()['ebr_lanes']``: 1024- to 16384-deep blocks, 57 blocks per
+  bank at davis240, 489 at 600 x 476); ``sim`` (:func:`sim_lanes`) gives each bank one memory
+  of the whole cell width and ``2**ceil(log2(pixels))`` depth (the memory itself is exactly
+  ``pixels`` deep). Everything else is the same elaboration, and the Bank's contract (read
+  latency, write latency, the clocks a cell is written and read) does not depend on the block
+  structure; only the block decode and the lane multiplexer differ. A Verilator model
+  evaluates every block's read port, output registers and write enable on every clock, so the
+  board geometry costs about 5 ns per block per clock (3.3 us a clock at 600 x 476) and the
+  ``sim`` one a constant.
+* :func:`strip_zero_memory_init`: Amaranth writes an ``initial`` block assigning every word of
+  every memory, zeros included (285,600 lines per bank at 600 x 476); the fast build removes
+  the all-zero ones and has Verilator set every uninitialised variable to zero
+  (``--x-initial 0``), which is the same initial state in a fraction of the build time.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 from pathlib import Path
 
 from amaranth.back import verilog
@@ -39,9 +55,14 @@ from amaranth.lib.wiring import Out
 from evcollide.golden.config import PipelineConfig
 from evcollide.hdl.bank import BANK_LATENCY
 from evcollide.hdl.export import export_verilog, port_map
+from evcollide.hdl.layouts import layouts
 from evcollide.hdl.pipeline import EventPipeline
 
-__all__ = ["TOP_NAME", "CLEAR_LAG", "ProbedPipeline", "export_top", "export_block", "ports_of"]
+__all__ = ["TOP_NAME", "CLEAR_LAG", "GEOMETRIES", "ProbedPipeline", "export_top",
+           "export_block", "ports_of", "sim_lanes", "geometry_lanes", "strip_zero_memory_init"]
+
+#: Bank geometries of a simulation build (see the module docstring).
+GEOMETRIES = ("sim", "board")
 
 #: Clocks from a scan read to the clear of that cell (the ScanPort contract, hdl.accumulator).
 CLEAR_LAG = 1
@@ -114,6 +135,42 @@ class ProbedPipeline(wiring.Component):
         return m
 
 
+def sim_lanes(config: PipelineConfig) -> tuple:
+    """The ``sim`` bank geometry of ``config``: one lane of the whole cell width
+    (``Layouts.cell_bits``) in one block of depth ``2**ceil(log2(pixels))``."""
+    depth = 1 << max(0, (int(config.pixels) - 1).bit_length())
+    return ((depth, int(layouts(config).cell_bits)),)
+
+
+def geometry_lanes(config: PipelineConfig, geometry: str):
+    """``lanes`` argument of EventPipeline for a geometry name: ``None`` (the board default)
+    for ``board``, :func:`sim_lanes` for ``sim``; ValueError for anything else."""
+    if geometry == "board":
+        return None
+    if geometry == "sim":
+        return sim_lanes(config)
+    raise ValueError(f"bank geometry must be one of {', '.join(GEOMETRIES)}, "
+                     f"not {geometry!r}")
+
+
+# One ``initial`` block of Yosys's write_verilog whose every statement assigns a zero constant
+# to a memory word (``    name[index] = <width>'h0...;``); possessive, so a block holding any
+# other statement does not match and is kept whole.
+_ZERO_INIT = re.compile(r"^  initial begin\n(?:    [^\n\[=]+\[\d+\] = \d+'h0+;\n)++  end\n",
+                        re.M)
+
+
+def strip_zero_memory_init(text: str) -> tuple[str, int]:
+    """``(text without the all-zero memory initial blocks, number of blocks removed)``.
+
+    Only blocks made entirely of zero assignments to memory words are removed; any other
+    ``initial`` block (a non-zero memory image, a register's init) is kept unchanged. The
+    result has the initial state of the original only where uninitialised variables start at
+    zero (Verilator's ``--x-initial 0``)."""
+    out, n = _ZERO_INIT.subn("", text)
+    return out, n
+
+
 def ports_of(component) -> list[dict]:
     """``port_map``-style list (``name``, ``dir``, ``width``) of any component's ports."""
     out = []
@@ -146,20 +203,13 @@ def export_top(config: PipelineConfig, path, *, probes: bool = False, **pipeline
     """Write the top level of ``config`` (module :data:`TOP_NAME`) to ``path``.
 
     ``pipeline_args`` go to EventPipeline (``overflow``, ``input_fifo_depth``, ``lanes``,
-    ``t_bits``). ``probes=False``: exactly :func:`evcollide.hdl.export.export_verilog`'s text;
-    ``True``: the :class:`ProbedPipeline`. (``overflow="drop"`` without probes: the same
-    conversion with explicit ports, see below.) Returns ``{"module", "path", "ports"}``.
+    ``t_bits``). ``probes=False``: exactly :func:`evcollide.hdl.export.export_verilog`'s text
+    (every overflow mode); ``True``: the :class:`ProbedPipeline`. Returns ``{"module",
+    "path", "ports"}``.
     """
-    if not probes and pipeline_args.get("overflow", "stall") == "stall":
+    if not probes:
         info = export_verilog(config, path, name=TOP_NAME, **pipeline_args)
         return {"module": info["module"], "path": info["path"], "ports": info["ports"]}
-    if not probes:
-        # export_verilog lets verilog.convert collect the ports, which fails on the constant
-        # ready of the always-ready input ("drop" mode): same conversion, explicit ports.
-        dut = EventPipeline(config, **pipeline_args)
-        info = export_block(dut, path, TOP_NAME)
-        info["ports"] = port_map(dut)
-        return info
     dut = ProbedPipeline(config, **pipeline_args)
     info = export_block(dut, path, TOP_NAME)
     info["ports"] = port_map(dut.pipeline)[:-2] + [

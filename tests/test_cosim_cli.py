@@ -65,7 +65,42 @@ def test_cosim_exit_1_when_a_window_differs(recording, monkeypatch, capsys):
     assert "window    2" in text and "DIFFERS" in text and "mask 1 pixels differ" in text
 
 
+FILTERS = ("--activity-us", "1500", "--polarity", "1")
+
+
+def test_cosim_filters_as_detect(recording, tmp_path, capsys):
+    """detect's host-side filters in cosim: the same events removed per window as detect
+    removes, every window identical, the same detections as detect --engine golden. The
+    activity filter always removes window 0's first event (it has no neighbour before it),
+    so window 0 goes to the RTL behind an origin marker."""
+    out = tmp_path / "cosim.json"
+    rc = main(["cosim", str(recording), *SMALL_CLI_OPTIONS, *GYRO, *FILTERS, "--no-pace",
+               "--json", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    doc = json.loads(out.read_text())
+    assert doc["identical"] is True, [w for w in doc["windows"] if not w["identical"]]
+    assert doc["event_filter"] == "activity 1500 us, polarity 1", doc["event_filter"]
+    det = tmp_path / "detect.json"
+    rc = main(["detect", str(recording), *SMALL_CLI_OPTIONS, *GYRO, *FILTERS, "--engine",
+               "golden", "--json", str(det), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    dwin = json.loads(det.read_text())["windows"]
+    assert len(dwin) == len(doc["windows"]) == 8
+    for c, d in zip(doc["windows"], dwin):
+        assert c["filtered_out"] == d["filtered_out"], (c["index"], c["filtered_out"],
+                                                        d["filtered_out"])
+        assert c["events"] == d["events"], (c["index"], c["events"], d["events"])
+    assert doc["filtered_out"] == sum(d["filtered_out"] for d in dwin) > 0
+    assert doc["detections"] == sum(len(d["detections"]) for d in dwin)
+
+
 @pytest.mark.parametrize("argv, message", [
+    (["--polarity", "2"], "option --polarity: must be 0 or 1, not 2"),
+    (["--activity-us", "0"], "option --activity-us: must be a positive number of "
+                             "microseconds, not 0"),
+    (["--adaptive-window", "100"], "option --adaptive-window: needs --engine float"),
+    (["--geometry", "ebr"], "option --geometry: must be one of sim, board, not 'ebr'"),
     (["--overflow", "lossy"], "option --overflow: must be stall or drop, not 'lossy'"),
     (["--warp", "seed"], "option --warp: seed has no hardware form"),
     (["--clock-mhz", "0"], "option --clock-mhz: must be a positive number, not 0.0"),
@@ -82,12 +117,13 @@ def test_cosim_needs_a_recording(capsys):
     assert "cosim needs a recording (or --preset NAME)" in capsys.readouterr().err
 
 
-def test_detect_engine_rtl_equals_golden(recording, tmp_path, capsys):
+@pytest.mark.parametrize("extra", [(), FILTERS], ids=["plain", "filters"])
+def test_detect_engine_rtl_equals_golden(recording, tmp_path, capsys, extra):
     outs = {}
     for engine in ("golden", "rtl"):
         out = tmp_path / f"{engine}.json"
-        rc = main(["detect", str(recording), *SMALL_CLI_OPTIONS, *GYRO, "--engine", engine,
-                   "--json", str(out), "--quiet", "--dump", str(tmp_path / engine)])
+        rc = main(["detect", str(recording), *SMALL_CLI_OPTIONS, *GYRO, *extra, "--engine",
+                   engine, "--json", str(out), "--quiet", "--dump", str(tmp_path / engine)])
         assert rc == 0, capsys.readouterr().err
         outs[engine] = json.loads(out.read_text())
     g, r = outs["golden"]["windows"], outs["rtl"]["windows"]

@@ -123,6 +123,71 @@ def test_paced_no_stall(small):
     assert s.stall_cycles == 0
 
 
+def test_board_and_sim_geometry_clock_for_clock(small):
+    """The two bank geometries (sim/verilog.py) behave identically clock for clock: the small
+    configuration's board banks are two 512-deep blocks of a 36-bit lane, the sim banks one
+    1024-deep memory of the 23-bit cell; every transfer happens on the same clock."""
+    from evcollide.golden.types import make_events
+    ev = random_stream(small, 6, seed=41, max_events=2 * small.pixels)
+    # plus back-to-back repeats on pixels of both blocks (addresses 0..511 and 512..767)
+    t_hot = ev["t"][-1] + 1 + np.arange(400)
+    hot = make_events(t_hot, np.array([0, 31, 5, 30] * 100), np.array([0, 23, 15, 16] * 100), 1)
+    ev = np.concatenate([ev, hot])
+    wins = window_list(small, ev)
+    plan = CoeffPlan(small, 42)
+    coeffs = [plan(w.index) for w in wins]
+    runs = {}
+    for geometry in ("board", "sim"):
+        with RtlSession(small, geometry=geometry) as s:
+            assert s.build.geometry == geometry
+            got, _ = run_session(small, wins, coeffs, session=s)
+        runs[geometry] = got
+    check_all(small, wins, coeffs, runs["sim"], "sim geometry")
+    fields = ("index", "status", "events", "first_cycle", "last_cycle", "close_cycle",
+              "done_cycle", "stall_cycles")
+    assert len(runs["board"]) == len(runs["sim"]) == len(wins)
+    for b, m in zip(runs["board"], runs["sim"]):
+        for f in fields:
+            assert getattr(b, f) == getattr(m, f), \
+                f"window {b.index} {f}: board {getattr(b, f)}, sim {getattr(m, f)}"
+        for f in ("pixels", "count", "time_sum", "score_mask"):
+            assert np.array_equal(getattr(b, f), getattr(m, f)), f"window {b.index} {f} differs"
+
+
+def test_origin_marker_when_window_0_lacks_its_first_event(small):
+    """A window 0 whose first event is later than its start (a host filter removed it) or
+    that is empty: the session's origin marker gives the RTL the window's start as its time
+    origin, and every window equals the golden model's (window 0's status without it)."""
+    from evcollide.host.windows import Window
+    ev = random_stream(small, 4, seed=51, max_events=small.pixels)
+    wins = window_list(small, ev)
+    plan = CoeffPlan(small, 52)
+    coeffs = [plan(w.index) for w in wins]
+    w0 = wins[0]
+    late = w0.events[w0.events["t"] > w0.t_start_us + 100]
+    assert 0 < late.shape[0] < w0.events.shape[0]
+    for label, first in (("late first event", late), ("empty window 0", late[:0])):
+        ws = [Window(0, w0.t_start_us, w0.t_end_us, first)] + wins[1:]
+        got, _ = run_session(small, ws, coeffs)
+        exp = check_all(small, ws, coeffs, got, label)
+        assert got[0].status["events_in"] == first.shape[0] == exp[0].status.events_in, label
+        if first.shape[0]:
+            assert got[0].first_cycle is not None and got[0].events == first.shape[0], label
+        else:
+            assert got[0].first_cycle is None and got[0].events == 0, label
+
+
+def test_strip_zero_memory_init():
+    from evcollide.sim.verilog import strip_zero_memory_init
+    zero = "  initial begin\n    m[0] = 4'h0;\n    m[1] = 4'h0;\n  end\n"
+    other = "  initial begin\n    r[0] = 4'h0;\n    r[1] = 4'h3;\n  end\n"
+    esc = "  initial begin\n    \\a.b [0] = 18'h00000;\n  end\n"
+    text = "module t;\n" + zero + other + esc + "  reg x = 1'h0;\nendmodule\n"
+    out, n = strip_zero_memory_init(text)
+    assert n == 2, f"{n} blocks removed, expected 2 (the all-zero ones)"
+    assert out == "module t;\n" + other + "  reg x = 1'h0;\nendmodule\n", out
+
+
 # ---------------------------------------------------------------------------- real data
 
 def _windows_of(path, fmt=None):

@@ -112,7 +112,7 @@ int main(int argc, char** argv) {
     std::deque<Coeff> coeffs;
     std::vector<uint64_t> out_cyc, in_cyc, in_wait, cell_seq_v, bit_seq_v;
     uint64_t head_wait = 0;  // clocks the head input item has been valid and not taken
-    std::vector<uint32_t> out_w, cell_w;
+    std::vector<uint32_t> out_w, cell_w, inbuf;
     uint64_t cycle = 0, stalls = 0, cstalls = 0, windows = 0;
     uint64_t cell_seq = 0, bit_seq = 0, addr_errors = 0;
     uint32_t score = 0, count_min = 1;
@@ -135,18 +135,25 @@ int main(int argc, char** argv) {
         uint32_t cmd = rd32();
         if (cmd == 0) break;
         if (cmd == 1) {
+            // One read for the whole batch (a read per item cost 6% of the run time).
             uint32_t n = rd32();
+            const size_t rec = 2 + IN_NW;
+            inbuf.resize((size_t)n * rec);
+            if (n && !rd(inbuf.data(), inbuf.size())) return 2;
             for (uint32_t i = 0; i < n; i++) {
+                const uint32_t* r = &inbuf[(size_t)i * rec];
                 Item it;
-                it.due = rd64();
-                if (!rd(it.w, IN_NW)) return 2;
+                it.due = (uint64_t)r[0] | ((uint64_t)r[1] << 32);
+                for (int j = 0; j < IN_NW; j++) it.w[j] = r[2 + j];
                 items.push_back(it);
             }
         } else if (cmd == 2) {
             uint32_t n = rd32();
+            inbuf.resize((size_t)n * COEFF_NW);
+            if (n && !rd(inbuf.data(), inbuf.size())) return 2;
             for (uint32_t i = 0; i < n; i++) {
                 Coeff c;
-                if (!rd(c.w, COEFF_NW)) return 2;
+                for (int j = 0; j < COEFF_NW; j++) c.w[j] = inbuf[(size_t)i * COEFF_NW + j];
                 coeffs.push_back(c);
             }
         } else if (cmd == 3) {
