@@ -35,15 +35,14 @@ from .types import Camera
 
 __all__ = [
     "COEFF_NAMES", "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
-    "ECP5_EBR_BITS",
-    "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig",
-    "morphology_stages",
+    "ECP5_EBR_BITS", "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "RK3_SPAN_US", "default_warp_order",
+    "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig", "morphology_stages",
 ]
 
 #: The six per-window warp coefficients, in register order.
 COEFF_NAMES = ("a", "b", "c", "d", "p", "q")
 #: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3).
-WARP_ORDERS = (1, 2, 3)
+WARP_ORDERS = (1, 2, 3, 4)
 #: Presets: name -> (sensor width, sensor height, binning).
 PRESETS: dict[str, tuple[int, int, int]] = {
     "davis240": (240, 180, 1),
@@ -169,7 +168,7 @@ class WarpFormat:
 
     def __post_init__(self):
         if self.order not in WARP_ORDERS:
-            raise ValueError(f"warp order must be 1, 2 or 3, not {self.order!r}")
+            raise ValueError(f"warp order must be 1, 2, 3 or 4, not {self.order!r}")
         _check_int("coord_frac", self.coord_frac, 0, 16)
         _check_int("g_frac", self.g_frac, 0, 60)
         _check_int("vel_frac", self.vel_frac, 0, 60)
@@ -193,9 +192,10 @@ class WarpFormat:
 
     @property
     def divisor(self) -> int:
-        """The host divides the velocity field by this before quantising: 6 for RK3 (so that
-        Kutta's weights 1/2, 1, 2, 1/6, 4/6 become the integers 3, 6, 12, 1, 4), else 1."""
-        return 6 if self.order == 3 else 1
+        """The host divides the velocity field by this before quantising: 6 for RK3 and RK4 (so
+        that Kutta's weights 1/2, 1, 2, 1/6, 4/6 become the integers 3, 6, 12, 1, 4, and the
+        classic RK4's 1/2, 1/2, 1, 1/6, 2/6 the integers 3, 3, 6, 1, 2), else 1."""
+        return 6 if self.order >= 3 else 1
 
     @property
     def pq_frac(self) -> int:
@@ -239,7 +239,7 @@ class WarpFormat:
         f_min, f_max = (float(v) for v in f_range)
         if not 0 < f_min <= f_max:
             raise ValueError(f"f_range must be 0 < f_min <= f_max, not {f_range!r}")
-        div = 6 if order == 3 else 1
+        div = 6 if order >= 3 else 1
         dt_max = max(int(window_us) - 1, 1)
         big = float(max(width, height))
         w_us = max_rate * 1e-6 / div          # rad per us, scaled
@@ -355,8 +355,9 @@ class PipelineConfig:
             raise ValueError(f"time_shift must make tau = (dt * M) >> SHIFT < 2**{T} for "
                              f"dt < {W} (2**(SHIFT+T+1) > W*(W-1)), not {self.time_shift!r}")
         if self.warp is None:
-            _set("warp", WarpFormat.design(self.width, self.height,
-                                           _warp_span(W, self.warp_origin_us)))
+            span = _warp_span(W, self.warp_origin_us)
+            _set("warp", WarpFormat.design(self.width, self.height, span,
+                                           order=default_warp_order(span)))
         if not isinstance(self.warp, WarpFormat):
             raise ValueError(f"warp must be a WarpFormat, not {self.warp!r}")
         fp = self.warp.coord_frac
@@ -458,7 +459,9 @@ class PipelineConfig:
                     fs = (float(camera.fx), float(camera.fy))
                     f_range = (min(f_range[0], *fs), max(f_range[1], *fs))
             span = _warp_span(window, int(kw.get("warp_origin_us", 0)))
-            kw["warp"] = WarpFormat.design(w, h, span, order=3 if order is None else order,
+            kw["warp"] = WarpFormat.design(w, h, span,
+                                           order=default_warp_order(span) if order is None
+                                           else order,
                                            max_rate=max_rate, f_range=f_range)
         if camera is not None:
             fp = kw["warp"].coord_frac
@@ -786,6 +789,19 @@ def _round_half_up(v: float) -> int:
     return int(math.floor(v + 0.5))
 
 
+#: The longest warp (``max |dt - origin|``, us) the default RK3 serves; longer spans get RK4.
+RK3_SPAN_US = 10_000
+
+
+def default_warp_order(span_us: int) -> int:
+    """The default integration order for a warp span (:func:`_warp_span`): Kutta's RK3 up to
+    :data:`RK3_SPAN_US` (>= 99.87 % identical pixels at 10 rad/s on every preset), the
+    classic RK4 beyond (at a 25 ms span, the default profile's 50 ms window warped to its
+    centre, RK3 gives 96.7 % at HD and 99.05 % at davis346, RK4 >= 99.88 %:
+    docs/fixed-point.md, 'Warp reference')."""
+    return 3 if int(span_us) <= RK3_SPAN_US else 4
+
+
 def _warp_span(window_us: int, origin_us: int) -> int:
     """The window length whose ``dt`` range ``[0, span - 1]`` the warp formats are designed
     for: ``max |dt - origin| + 1`` (W for the window start, about W / 2 for the centre)."""
@@ -805,8 +821,11 @@ def _rsr_bound(v: int, s: int) -> int:
 #   order 1 (Euler):  x' = x - dt*k1
 #   order 2 (RK2):    P2 = P0 - (dt*k1)/2,             x' = x - dt*k2
 #   order 3 (Kutta):  P2 = P0 - dt*(3 k1),  P3 = P0 - dt*(12 k2 - 6 k1),  x' = x - dt*(k1+4k2+k3)
+#   order 4 (classic RK4): P2 = P0 - dt*(3 k1), P3 = P0 - dt*(3 k2), P4 = P0 - dt*(6 k3),
+#                     x' = x - dt*(k1 + 2k2 + 2k3 + k4)
 _STAGES: dict[int, tuple[tuple[tuple[int, ...], ...], tuple[int, ...], tuple[int, ...]]] = {
     1: ((), (), (1,)),
     2: (((1,),), (1,), (0, 1)),
     3: (((3,), (-6, 12)), (0, 0), (1, 4, 1)),
+    4: (((3,), (0, 3), (0, 0, 6)), (0, 0, 0), (1, 2, 2, 1)),
 }

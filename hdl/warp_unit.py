@@ -26,7 +26,7 @@ Structure and timing:
   velocity evaluation is 4 register stages (products; sums; ``g`` products; velocity sums),
   each stage point 4 (weights; ``dt`` multiply; subtract and round; clamp), the output 5
   (weights; multiply; round; frame test and binning; address). Euler: 10 stages, RK2: 18,
-  RK3: 1 + 4 + 2 * (4 + 4) + 5 = 26 (:attr:`latency`).
+  RK3: 1 + 4 + 2 * (4 + 4) + 5 = 26, RK4: 34 (:attr:`latency`).
 - Credit flow control: the pipeline drains into an output FIFO of ``latency + 4`` entries and an
   item is taken only when pipeline plus FIFO hold fewer than that, so a stalled consumer never
   stalls the pipeline itself and throughput is one item a clock while ``o_stream`` keeps up.

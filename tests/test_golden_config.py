@@ -52,8 +52,8 @@ def test_preset_errors():
 
 
 def test_format_errors():
-    with pytest.raises(ValueError, match="^warp order must be 1, 2 or 3, not 4$"):
-        WarpFormat.design(240, 180, 10_000, order=4)
+    with pytest.raises(ValueError, match="^warp order must be 1, 2, 3 or 4, not 5$"):
+        WarpFormat.design(240, 180, 10_000, order=5)
     with pytest.raises(ValueError, match="^int_bits must be >= -9, not -10$"):
         CoeffFormat(-10, 10)
     wf = PipelineConfig.davis240().warp

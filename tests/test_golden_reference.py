@@ -64,8 +64,9 @@ def test_warp_matches_pinhole(preset):
 def test_centre_reference_holds_long_windows(preset):
     """50 ms windows at 10 rad/s: one RK3 step from the window start misses 99 % identical
     pixels (an event is warped over up to 0.5 rad); from the window's centre (warp_reference
-    "centre", the longest warp halves) it meets it, and never more than 1 px away. The float
-    reference warps to the same centre."""
+    "centre", the longest warp halves) RK3 is near the mark and the default order for that
+    span, RK4, is far above it; never more than 1 px away. The float reference warps to the
+    same reference time."""
     cam, b = CAMERAS[preset]
     rng = np.random.default_rng(17)
     n = 40_000
@@ -73,19 +74,21 @@ def test_centre_reference_holds_long_windows(preset):
     dt = rng.integers(0, 50_000, n)
     w = np.array([2.0, -3.0, 1.0]) * (10 / np.sqrt(14))
     rate = {}
-    for ref in ("start", "centre"):
+    for ref, order in (("start", 3), ("centre", 3), ("centre", None)):
         params = AlgorithmParams(window_us=50_000, warp_reference=ref)
-        cfg = PipelineConfig.from_params(params, cam)
+        cfg = PipelineConfig.from_params(params, cam, warp_order=order)
         assert cfg.warp_origin_us == (25_000 if ref == "centre" else 0)
         r = WarpUnit(cfg).warp(x, y, dt, quantise_coeffs(cfg, w, cam))
         fx, fy = warp_pinhole(x, y, (dt - cfg.warp_origin_us) * 1e-6, w, cam)
         rx, ry = np.rint(fx), np.rint(fy)
         inside = (rx >= 0) & (rx < cam.width) & (ry >= 0) & (ry < cam.height)
-        rate[ref] = float(np.mean(((r.x == rx) & (r.y == ry))[inside]))
-        if ref == "centre":
-            far = np.maximum(np.abs(r.x - rx), np.abs(r.y - ry))[inside]
-            assert far.max() <= 1, f"{preset}: {far.max()} px from the exact warp"
-    assert rate["start"] < 0.99 <= rate["centre"], rate
+        key = (ref, cfg.warp_order)
+        rate[key] = float(np.mean(((r.x == rx) & (r.y == ry))[inside]))
+        far = np.maximum(np.abs(r.x - rx), np.abs(r.y - ry))[inside]
+        assert far.max() <= 1, f"{preset} {key}: {far.max()} px from the exact warp"
+    assert set(rate) == {("start", 3), ("centre", 3), ("centre", 4)}, rate
+    assert rate[("start", 3)] < 0.99 <= rate[("centre", 3)] < rate[("centre", 4)], rate
+    assert rate[("centre", 4)] >= 0.999, rate
 
 
 def test_warp_order_choice():

@@ -125,7 +125,7 @@ def check(cfg, wins, got):
     return exp
 
 
-@pytest.mark.parametrize("order", [1, 2, 3])
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
 def test_orders_realistic_and_extreme(order):
     cfg = make_config(order=order)
     rng = np.random.default_rng(order)
@@ -186,7 +186,7 @@ def test_throughput_one_event_per_clock():
     assert dut.latency == 26
 
 
-@pytest.mark.parametrize("order", [2, 3])
+@pytest.mark.parametrize("order", [2, 3, 4])
 def test_stage_point_clamp(order):
     # A long window lets extreme rates carry stage points beyond twice the frame: the clamp
     # of golden.model.WarpUnit step 3 is exercised (checked on the golden trace).
@@ -205,7 +205,7 @@ def test_stage_point_clamp(order):
     check(cfg, wins, got)
 
 
-@pytest.mark.parametrize("order", [2, 3])
+@pytest.mark.parametrize("order", [3, 4])
 def test_centre_reference_signed_warp_time(order):
     # warp_origin_us = W // 2: the warp time dt - W/2 is signed; both ends of the window are
     # driven at the corners (the largest |dt|), with stalls on both sides.
