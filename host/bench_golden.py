@@ -17,6 +17,10 @@ Figures (best of ``repeats`` wall-clock runs on one core, one process):
   folder when present (RPG DAVIS240C slices, the Prophesee EVT 2.0 sample), with
   ``golden_real_events_per_s`` the aggregate.
 * ``golden_vs_loop`` and ``golden_vs_float``: the speed-up ratios (machine independent-ish).
+* ``default_profile``: the same for the ``default`` profile's hardware (50 ms windows warped to
+  their centre with RK4): ``events_per_s`` on the dense 200k-event window and
+  ``window_ms`` per preset for a 50 ms window at the HD rate of DESIGN.md (230k events), which
+  keeps up with real time when below 50.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from evcollide.golden.config import PRESETS, PipelineConfig
+from evcollide.golden.params import profile
 from evcollide.golden.model import GoldenPipeline
 from evcollide.golden.params import AlgorithmParams
 from evcollide.golden.types import Camera, make_events
@@ -81,13 +86,14 @@ def _best(fn, repeats: int) -> float:
     return best
 
 
-def _window_ms(preset: str, n: int, repeats: int, seed: int) -> float:
+def _window_ms(preset: str, n: int, repeats: int, seed: int,
+               params: AlgorithmParams | None = None) -> float:
     w, h, b = PRESETS[preset]
     cam = _camera(w, h)
-    params = AlgorithmParams(binning=b)
+    params = (params or AlgorithmParams()).replace(binning=b)
     cfg = PipelineConfig.from_params(params, cam)
     gp = GoldenPipeline(cfg)
-    ev = synthetic_window(w, h, n, seed)
+    ev = synthetic_window(w, h, n, seed, window_us=params.window_us)
     c = window_coeffs(cfg, params, cam, _OMEGA)
     gp.process_window(ev, 0, 0, c)                       # warm-up
     return 1e3 * _best(lambda: gp.process_window(ev, 0, 0, c), repeats)
@@ -154,6 +160,19 @@ def bench_golden(quick: bool = False, seed: int = 0, data: str | Path | None = N
     out["golden_dense_window_ms"] = {p: _window_ms(p, n_dense, max(2, repeats // 2), seed)
                                      for p in PRESETS}
     out["golden_hd_window_ms"] = out["golden_window_ms"]["hd"]
+    # The default profile's hardware: 50 ms windows, centre reference, RK4.
+    dp = profile("default")
+    dcfg = PipelineConfig.from_params(dp, cam)
+    dgp = GoldenPipeline(dcfg)
+    dev = synthetic_window(240, 180, n_dense, seed, window_us=dp.window_us)
+    dc = window_coeffs(dcfg, dp, cam, _OMEGA)
+    dgp.process_window(dev, 0, 0, dc)
+    t_def = _best(lambda: dgp.process_window(dev, 0, 0, dc), max(2, repeats // 2))
+    out["default_profile"] = {
+        "window_us": dp.window_us, "warp_order": dcfg.warp_order,
+        "warp_origin_us": dcfg.warp_origin_us, "events_per_s": n_dense / t_def,
+        "window_ms": {p: _window_ms(p, 5 * 46_000, max(2, repeats // 2), seed, dp)
+                      for p in PRESETS}}
     # Real recordings, whole files (windows from the first event).
     if data is None:
         data = os.environ.get("EVCOLLIDE_DATA",
