@@ -31,6 +31,13 @@ class AlgorithmParams:
       10 ms). A pixel's time score is ``(mean_t_pixel - mean_t_global) / W``.
     - ``adaptive_a``: a, in fractions of the window per rad/s: the threshold of a window is
       ``b + a * |omega|`` (Falanga et al. 2020); 0 disables it.
+    - ``threshold_cap``: ``None`` (no cap) or the largest threshold the adaptive term may
+      reach: the window's threshold is ``min(b + a * |omega|, threshold_cap)`` (a host-side
+      schedule: b = -1 keeps every pixel with an event while the camera is still, the cap is
+      the time test used while it rotates).
+    - ``gate_rad_s``: ``None`` (no gate) or a rotation rate in rad/s from which the window's
+      threshold is 1, i.e. nothing passes (``K`` exceeds every pixel mean): the detector stays
+      silent where the time test cannot separate objects from the compensated background.
     - ``score``: which per-pixel test sets a mask bit before morphology: ``time`` (score >
       threshold), ``count`` (count >= count_min), or both combined.
     - ``count_min``: the count test's minimum number of events in a pixel.
@@ -50,6 +57,8 @@ class AlgorithmParams:
     window_us: int = 10_000
     threshold: float = 0.2
     adaptive_a: float = 0.0
+    threshold_cap: float | None = None
+    gate_rad_s: float | None = None
     score: str = "time"
     count_min: int = 1
     morphology: str = "open"
@@ -71,6 +80,11 @@ class AlgorithmParams:
             raise ValueError(f"binning must be 1, 2, 4 or 8, not {self.binning!r}")
         if int(self.count_min) < 1:
             raise ValueError(f"count_min must be >= 1, not {self.count_min!r}")
+        if self.threshold_cap is not None and not -1.0 <= float(self.threshold_cap) <= 1.0:
+            raise ValueError(f"threshold_cap must be None or in [-1, 1], not "
+                             f"{self.threshold_cap!r}")
+        if self.gate_rad_s is not None and not float(self.gate_rad_s) > 0:
+            raise ValueError(f"gate_rad_s must be None or > 0, not {self.gate_rad_s!r}")
         if self.warp_reference not in WARP_REFERENCES:
             raise ValueError(f"warp_reference must be one of {', '.join(WARP_REFERENCES)}, "
                              f"not {self.warp_reference!r}")
@@ -84,8 +98,15 @@ class AlgorithmParams:
         return replace(self, **changes)
 
     def window_threshold(self, omega_norm: float) -> float:
-        """The threshold of one window, as a fraction of the window."""
-        return float(self.threshold) + float(self.adaptive_a) * float(omega_norm)
+        """The threshold of one window, as a fraction of the window: ``b + a |omega|``
+        (``omega_norm`` in rad/s), capped at ``threshold_cap`` when that is set, and 1 (nothing
+        passes) from ``|omega| >= gate_rad_s`` when that is set."""
+        if self.gate_rad_s is not None and float(omega_norm) >= float(self.gate_rad_s):
+            return 1.0
+        thr = float(self.threshold) + float(self.adaptive_a) * float(omega_norm)
+        if self.threshold_cap is not None:
+            thr = min(thr, float(self.threshold_cap))
+        return thr
 
 
 PROFILES: dict[str, AlgorithmParams] = {

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evcollide.golden.params import MORPHOLOGIES, PROFILES, SCORES, WARPS, profile
+from evcollide.golden.params import (MORPHOLOGIES, PROFILES, SCORES, WARP_REFERENCES, WARPS,
+                                     profile)
 from evcollide.golden.types import Camera
 from evcollide.host.errors import InputError
 
@@ -67,6 +68,14 @@ def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,
                    help="adaptive threshold slope, fraction of the window per rad/s")
+    g.add_argument("--threshold-cap", default=None, metavar="FRACTION|none",
+                   help="largest threshold of the adaptive schedule, a fraction of the window "
+                        "in [-1, 1] (min(b + a|omega|, cap)), or none")
+    g.add_argument("--gate-rad-s", default=None, metavar="RATE|none",
+                   help="rotation rate (rad/s) from which the threshold is 1 (nothing passes), "
+                        "or none")
+    g.add_argument("--warp-reference", default=None,
+                   help="time the warp compensates to: start (as published) or centre")
     g.add_argument("--score", default=None, help=f"one of {', '.join(SCORES)}")
     g.add_argument("--count-min", type=int, default=None)
     g.add_argument("--morphology", default=None, help=f"one of {', '.join(MORPHOLOGIES)}")
@@ -102,9 +111,41 @@ def _params(args):
         raise InputError.option("--binning", f"must be 1, 2, 4 or 8, not {args.binning}")
     if args.count_min is not None and args.count_min < 1:
         raise InputError.option("--count-min", f"must be >= 1, not {args.count_min}")
-    return profile(args.profile, window_us=window_us, threshold=threshold,
-                   adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
-                   morphology=args.morphology, binning=args.binning)
+    params = profile(args.profile, window_us=window_us, threshold=threshold,
+                     adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
+                     morphology=args.morphology, binning=args.binning)
+    cap = getattr(args, "threshold_cap", None)
+    if cap is not None:
+        if str(cap).strip().lower() == "none":
+            return params.replace(threshold_cap=None)
+        try:
+            value = float(cap)
+        except ValueError:
+            value = float("nan")
+        if not -1.0 <= value <= 1.0:
+            raise InputError.option("--threshold-cap", f"must be a number in [-1, 1] or none, "
+                                    f"not {cap!r}")
+        params = params.replace(threshold_cap=value)
+    gate = getattr(args, "gate_rad_s", None)
+    if gate is not None:
+        if str(gate).strip().lower() == "none":
+            params = params.replace(gate_rad_s=None)
+        else:
+            try:
+                value = float(gate)
+            except ValueError:
+                value = float("nan")
+            if not (np.isfinite(value) and value > 0):
+                raise InputError.option("--gate-rad-s", f"must be a positive number or none, "
+                                        f"not {gate!r}")
+            params = params.replace(gate_rad_s=value)
+    ref = getattr(args, "warp_reference", None)
+    if ref is not None:
+        if ref not in WARP_REFERENCES:
+            raise InputError.option("--warp-reference", f"must be one of "
+                                    f"{', '.join(WARP_REFERENCES)}, not {ref!r}")
+        params = params.replace(warp_reference=ref)
+    return params
 
 
 def _open(args):

@@ -34,7 +34,8 @@ import numpy as np
 from evcollide.host.errors import InputError
 
 __all__ = ["configure_parser", "run_evaluate", "add_future_options", "future_config",
-           "merge_truth", "Run", "DEFAULT_SEED", "ROTATION_SWEEP_DPS", "NOISE_SWEEP_HZ"]
+           "merge_truth", "truth_frame", "Run", "DEFAULT_SEED", "ROTATION_SWEEP_DPS",
+           "NOISE_SWEEP_HZ"]
 
 #: The preset seed of ``evaluate`` unless ``--seed`` is given (the tests never use it).
 DEFAULT_SEED = 1000
@@ -238,6 +239,12 @@ def _score_run(rec, cam, omega, run: Run, args, truth_of, chunks=None, bar=None)
     return tally
 
 
+def truth_frame(warp: str) -> str:
+    """The ground-truth frame of a warp: ``warped`` (the camera frame at the warp's reference
+    time) for the compensating warps ``pinhole`` and ``seed``, ``image`` for ``none``."""
+    return "image" if warp == "none" else "warped"
+
+
 def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
     from evcollide.host.pipeline import OmegaSource
     cam = rec.camera()
@@ -246,9 +253,14 @@ def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
     t0 = rec.first_event_us()
     adaptive = future_config(args, cam, params)["adaptive"]
     step = params.window_us if adaptive is None else adaptive.quantum_us
-    if step not in fine_truth:
-        fine_truth[step] = rec.ground_truth(step)
-    truth = fine_truth[step]
+    # A compensating warp puts the mask in the camera frame at its reference time (window
+    # start or centre): the truth follows it (SyntheticRecording.ground_truth, frame
+    # "warped"); without one, the image.
+    frame = truth_frame(run.warp)
+    ref = params.warp_origin_us if frame == "warped" and adaptive is None else 0
+    if (step, frame, ref) not in fine_truth:
+        fine_truth[step, frame, ref] = rec.ground_truth(step, frame=frame, reference_us=ref)
+    truth = fine_truth[step, frame, ref]
     if adaptive is None:
         def truth_of(out):
             return truth[out.index] if out.index < len(truth) else []
@@ -257,20 +269,27 @@ def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
         # the profile that holds the window's start: the demand does not shrink with the
         # window (objects move less than 0.5 px in a 2.5 ms window).
         w = params.window_us
-        if w not in fine_truth:
-            fine_truth[w] = rec.ground_truth(w)
-        base = fine_truth[w]
+        if (w, frame, 0) not in fine_truth:
+            fine_truth[w, frame, 0] = rec.ground_truth(w, frame=frame)
+        base = fine_truth[w, frame, 0]
 
         def truth_of(out):
             k = (out.t_start_us - t0) // w
             moving = {b.object_id for b in base[k] if b.moving} if k < len(base) else set()
-            return [replace(b, moving=b.object_id in moving)
-                    for b in merge_truth(truth, t0, step, out.t_start_us, out.t_end_us)]
+            if frame == "warped" and rec.config.rotates:
+                # the warp's reference time depends on this window's length
+                length = out.t_end_us - out.t_start_us
+                ref_k = params.replace(window_us=length).warp_origin_us
+                boxes = rec.ground_truth(length, out.t_start_us, frame, ref_k)
+                boxes = boxes[0] if boxes else []
+            else:
+                boxes = merge_truth(truth, t0, step, out.t_start_us, out.t_end_us)
+            return [replace(b, moving=b.object_id in moving) for b in boxes]
     return _score_run(rec, cam, omega, run, args, truth_of, chunks=iter(chunks), bar=bar)
 
 
 def _preset_names(args) -> list[str]:
-    from evcollide.host.scenarios import PRESETS
+    from evcollide.host.scenarios import EXTRA_PRESETS, PRESETS
     if args.preset:
         names = []
         for n in args.preset:
@@ -278,9 +297,9 @@ def _preset_names(args) -> list[str]:
                 if v == "all":
                     names.extend(k for k in PRESETS if k not in names)
                     continue
-                if v not in PRESETS:
+                if v not in PRESETS and v not in EXTRA_PRESETS:
                     raise InputError.option("--preset", f"unknown preset {v!r}; presets: "
-                                            f"{', '.join(PRESETS)}")
+                                            f"{', '.join([*PRESETS, *EXTRA_PRESETS])}")
                 names.append(v)
         return names
     return [] if args.recording else list(PRESETS)

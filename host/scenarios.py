@@ -5,8 +5,12 @@
 * ``dynamic_object_1`` .. ``dynamic_object_4``: static camera, one to three objects of
   different speeds, sizes and paths; ``dynamic_object_2`` bounces off the image borders and
   ``dynamic_object_4`` has one object bouncing off a wall line.
-* ``dynamic_1`` .. ``dynamic_3``: rotating camera (about 110, 220 and 370 deg/s peak per axis)
-  and one to three objects.
+* ``dynamic_1`` .. ``dynamic_3``: rotating camera (about 110, 220 and 370 deg/s peak) and
+  one to three textured objects of 15-27 px at 400-800 px/s (balls, a drone, a package, a
+  bird at 1.5-4 m and 5-10 m/s; docs/synthetic.md).
+
+Outside ``all`` (:data:`EXTRA_PRESETS`): ``dynamic_slow_1`` .. ``dynamic_slow_3``, the same
+rotations with the first study's untextured objects at 50-220 px/s (the algorithm's limit).
 
 Every preset is a DAVIS240-like 240 x 180 camera (fx = fy = 200) in front of a textured
 background, with sensor noise (0.1 Hz a pixel), three hot pixels and a gyro with noise and bias.
@@ -21,8 +25,8 @@ counts and generation speed.
 
 from __future__ import annotations
 
-__all__ = ["PRESETS", "PRESET_PARAMETERS", "make_scene", "demo_scene", "parse_override",
-           "Preset"]
+__all__ = ["PRESETS", "EXTRA_PRESETS", "PRESET_PARAMETERS", "preset", "make_scene",
+           "demo_scene", "parse_override", "Preset"]
 
 import math
 from dataclasses import fields
@@ -50,6 +54,10 @@ PRESET_PARAMETERS: dict[str, tuple[type, str]] = {
 _ROT_MODERATE = ((60.0, 90.0, 30.0), (1.1, 1.4, 0.8))
 _ROT_MEDIUM = ((120.0, 180.0, 60.0), (1.7, 2.1, 1.2))
 _ROT_FAST = ((200.0, 300.0, 100.0), (2.3, 2.9, 1.7))
+#: Phase of the new rotating presets: each axis starts at its peak rate (a cosine), so the
+#: attitude swings symmetrically about the start (a sine starting at rest drifts the view by
+#: twice the swing amplitude to one side and takes the objects out of view for long spells).
+_PHASE_PEAK = (math.pi / 2, math.pi / 2, math.pi / 2)
 _ROT_SHAPE = (2.0 / 3.0, 1.0, 1.0 / 3.0)     # axis mix for presets that do not rotate
 _FREQ_DEFAULT = (1.3, 1.7, 0.9)
 
@@ -79,12 +87,40 @@ _OBJECTS: dict[str, tuple[ObjectSpec, ...]] = {
         _rect(24, 18, (210, 160), (-70, -60), -1.1, depth_m=2.5),
         _disc(18, (100, 120), (150, 30), 1.3, bounce=(-math.inf, -math.inf, 170.0, math.inf),
               depth_m=1.5)),
+    # Rotating camera: objects that threaten a UAV, seen at 240 x 180 with f = 200 px (image
+    # speed = f v / Z, size = f D / Z; docs/synthetic.md "Rotating presets"), textured.
     "dynamic_1": (
-        _disc(32, (40, 70), (120, 0), 1.2),),
+        # a football (0.22 m) thrown at 5 m/s, 2 m away: 22 px, 500 px/s; bounces off walls
+        _disc(22, (40, 70), (400, 300), 1.0, texture_contrast=0.6, bounce="frame"),),
     "dynamic_2": (
+        # a ball (0.2 m) at 6 m/s, 1.5 m away: 27 px, 800 px/s, dark, bouncing
+        _disc(27, (120, 120), (640, -480), -1.0, texture_contrast=0.5, bounce="frame",
+              depth_m=1.5),
+        # a small drone (0.4 x 0.27 m) crossing at 6 m/s, 3 m away: 27 x 18 px, 400 px/s
+        _rect(27, 18, (200, 50), (-370, 150), 0.9, texture_contrast=0.4, bounce="frame",
+              depth_m=3.0)),
+    "dynamic_3": (
+        # a ball (0.22 m) at 8 m/s, 2 m away: 22 px, 800 px/s
+        _disc(22, (30, 50), (760, 250), 1.1, texture_contrast=0.6, bounce="frame",
+              depth_m=2.0),
+        # a thrown package (0.3 m) at 5 m/s, 2.5 m away: 24 px, 400 px/s, tumbling path
+        _rect(24, 24, (160, 110), (-380, 120), 0.9, texture_contrast=0.5, wobble_amp_px=(20, 25),
+              wobble_hz=3.0, bounce="frame", depth_m=2.5),
+        # a bird (0.3 m) at 10 m/s, 4 m away: 15 px, 500 px/s, dark
+        _disc(15, (120, 30), (-300, 400), -1.2, texture_contrast=0.4, bounce="frame",
+              depth_m=4.0)),
+}
+
+#: Presets outside ``all``: the rotating scenes of the first study, kept as the algorithm's
+#: measured limit (docs/evaluation.md): untextured objects of 16-32 px at 50-220 px/s under
+#: the same rotations (0.25-2.2 m/s at 1.2-3 m).
+_EXTRA_OBJECTS: dict[str, tuple[ObjectSpec, ...]] = {
+    "dynamic_slow_1": (
+        _disc(32, (40, 70), (120, 0), 1.2),),
+    "dynamic_slow_2": (
         _disc(24, (120, 120), (140, -110), -1.2, bounce="frame", depth_m=1.5),
         _rect(36, 24, (190, 50), (-60, 25), 1.0, texture_contrast=0.4, depth_m=3.0)),
-    "dynamic_3": (
+    "dynamic_slow_3": (
         _disc(28, (30, 50), (200, 60), 1.2, depth_m=2.0),
         _rect(30, 30, (160, 110), (-50, 0), 1.0, texture_contrast=0.4, wobble_amp_px=(20, 25),
               wobble_hz=1.5, depth_m=3.0),
@@ -95,7 +131,9 @@ _ROTATION: dict[str, tuple | None] = {
     "static": None, "dynamic_camera": _ROT_MEDIUM,
     "dynamic_object_1": None, "dynamic_object_2": None, "dynamic_object_3": None,
     "dynamic_object_4": None,
-    "dynamic_1": _ROT_MODERATE, "dynamic_2": _ROT_MEDIUM, "dynamic_3": _ROT_FAST,
+    "dynamic_1": _ROT_MODERATE + (_PHASE_PEAK,), "dynamic_2": _ROT_MEDIUM + (_PHASE_PEAK,),
+    "dynamic_3": _ROT_FAST + (_PHASE_PEAK,),
+    "dynamic_slow_1": _ROT_MODERATE, "dynamic_slow_2": _ROT_MEDIUM, "dynamic_slow_3": _ROT_FAST,
 }
 
 _DESCRIPTION = {
@@ -106,9 +144,17 @@ _DESCRIPTION = {
     "dynamic_object_3": "static camera, a fast small dark disc and a slow large textured box",
     "dynamic_object_4": "static camera, three objects: curved path, diagonal, bouncing off a "
                         "wall line at x = 170",
-    "dynamic_1": "rotating camera (about 110 deg/s peak), one bright disc",
-    "dynamic_2": "rotating camera (about 220 deg/s peak), a bouncing ball and a textured box",
-    "dynamic_3": "rotating camera (about 370 deg/s peak), three objects",
+    "dynamic_1": "rotating camera (about 110 deg/s peak), a textured ball thrown at 500 px/s",
+    "dynamic_2": "rotating camera (about 220 deg/s peak), a ball at 800 px/s and a drone at "
+                 "400 px/s, textured",
+    "dynamic_3": "rotating camera (about 370 deg/s peak), a ball, a package and a bird at "
+                 "400-800 px/s, textured",
+    "dynamic_slow_1": "(outside all) rotating camera (about 110 deg/s peak), one untextured "
+                      "disc at 120 px/s",
+    "dynamic_slow_2": "(outside all) rotating camera (about 220 deg/s peak), an untextured "
+                      "bouncing ball and a textured box at 60-180 px/s",
+    "dynamic_slow_3": "(outside all) rotating camera (about 370 deg/s peak), three objects at "
+                      "50-210 px/s",
 }
 
 
@@ -171,7 +217,9 @@ class Preset:
         duration = _number("duration_s", o.pop("duration_s", self.duration_s), float, 0, True)
         noise = _number("noise_hz", o.pop("noise_hz", 0.1), float, 0)
         hot = _number("hot_pixels", o.pop("hot_pixels", 3), int, 0)
-        amp, freq = self._rotation if self._rotation else ((0.0, 0.0, 0.0), _FREQ_DEFAULT)
+        amp, freq, *phase = self._rotation if self._rotation else ((0.0, 0.0, 0.0),
+                                                                   _FREQ_DEFAULT)
+        phase = phase[0] if phase else (0.0, 0.0, 0.0)
         if "rotation_dps" in o:
             amp = self._rotation_amplitude(o.pop("rotation_dps"), amp)
         objects = list(self._objects)
@@ -192,7 +240,8 @@ class Preset:
             objects = self._scaled(objects, speed, size)
         config = SceneConfig(
             name=self.name, seed=seed, duration_s=duration, omega_amp_dps=amp,
-            omega_freq_hz=freq, objects=tuple(objects), noise_rate_hz=noise, hot_pixels=hot)
+            omega_freq_hz=freq, omega_phase_rad=phase, objects=tuple(objects),
+            noise_rate_hz=noise, hot_pixels=hot)
         return config.replace(**o) if o else config
 
     @staticmethod
@@ -225,18 +274,33 @@ class Preset:
         return out
 
 
+#: The nine presets of ``all`` (one per kind of sequence of the dissertation).
 PRESETS: dict[str, Callable[..., SceneConfig]] = {
     name: Preset(name, _DESCRIPTION[name], _ROTATION[name], _OBJECTS[name])
     for name in _OBJECTS
 }
+#: Named presets outside ``all`` (the algorithm's limits, reported separately).
+EXTRA_PRESETS: dict[str, Callable[..., SceneConfig]] = {
+    name: Preset(name, _DESCRIPTION[name], _ROTATION[name], _EXTRA_OBJECTS[name])
+    for name in _EXTRA_OBJECTS
+}
+
+
+def preset(name: str) -> Callable[..., SceneConfig]:
+    """The preset ``name`` from :data:`PRESETS` or :data:`EXTRA_PRESETS` (InputError naming
+    ``--preset`` otherwise)."""
+    if name in PRESETS:
+        return PRESETS[name]
+    if name in EXTRA_PRESETS:
+        return EXTRA_PRESETS[name]
+    raise InputError.option("--preset", f"unknown preset {name!r}; presets: "
+                                        f"{', '.join([*PRESETS, *EXTRA_PRESETS])}")
 
 
 def make_scene(name: str, **overrides) -> SyntheticRecording:
-    """The recording of preset ``name`` with ``overrides`` (see :data:`PRESET_PARAMETERS`)."""
-    if name not in PRESETS:
-        raise InputError.option("--preset", f"unknown preset {name!r}; presets: "
-                                            f"{', '.join(PRESETS)}")
-    return SyntheticRecording(PRESETS[name](**overrides))
+    """The recording of preset ``name`` (from :data:`PRESETS` or :data:`EXTRA_PRESETS`) with
+    ``overrides`` (see :data:`PRESET_PARAMETERS`)."""
+    return SyntheticRecording(preset(name)(**overrides))
 
 
 def demo_scene(seed: int = 0) -> SyntheticRecording:
@@ -309,7 +373,7 @@ if __name__ == "__main__":
     import argparse
 
     ap = argparse.ArgumentParser(description="Generate scene presets and report their speed.")
-    ap.add_argument("names", nargs="*", default=list(PRESETS) + ["demo"],
+    ap.add_argument("names", nargs="*", default=list(PRESETS) + list(EXTRA_PRESETS) + ["demo"],
                     help="presets, or demo (default: all of them)")
     ap.add_argument("--duration", type=float, default=None, help="override duration_s")
     args = ap.parse_args()

@@ -774,6 +774,16 @@ class SyntheticRecording(Recording):
         d_cam = np.einsum("nji,nj->ni", rots, self._rays(px, py))   # R^T d_world
         return self._project(d_cam)
 
+    def _object_start_frame(self, obj: _Object, t_us: np.ndarray, rots: np.ndarray,
+                            start_rots: np.ndarray):
+        """Centre (x, y, visible) of ``obj`` at ``t_us`` seen from the attitudes
+        ``start_rots`` (R at the windows' reference times, per sample) instead of R(t)."""
+        px, py = obj.path(t_us)
+        d = self._rays(px, py)
+        if obj.spec.anchor == "image":
+            d = np.einsum("nij,nj->ni", rots, d)                     # R(t) d: world direction
+        return self._project(np.einsum("nji,nj->ni", start_rots, d))
+
     def _object_reference(self, obj: _Object, t_us: np.ndarray, rots: np.ndarray | None):
         """Centre in the reference (world) plane at ``t_us``."""
         px, py = obj.path(t_us)
@@ -908,14 +918,29 @@ class SyntheticRecording(Recording):
 
     # ---- ground truth -------------------------------------------------------------------------
 
-    def ground_truth(self, window_us: int, t_origin_us: int | None = None) -> list[list[Box]]:
+    def ground_truth(self, window_us: int, t_origin_us: int | None = None,
+                     frame: str = "image", reference_us: int = 0) -> list[list[Box]]:
         """Per window ``k`` (``t_origin + k W <= t < t_origin + (k + 1) W``, until the end of the
         scene), one :class:`Box` per object whose image overlaps the frame at some time in the
         window (sampled every 100 us and at the window's last microsecond, never after the
         scene's end), ordered by object index; occlusion by nearer objects is ignored.
-        ``t_origin_us`` defaults to the first event's time, as in the windowing layer."""
+        ``t_origin_us`` defaults to the first event's time, as in the windowing layer.
+
+        ``frame``: ``"image"`` (default) boxes the object's image as the sensor saw it during
+        the window (camera motion included); ``"warped"`` boxes it in the camera frame at the
+        warp's reference time ``t_ref = t_start + reference_us`` (0: the window start, as
+        published; ``W // 2``: the centre), where a rotation-compensated detector puts its mask
+        (every event is warped to ``t_ref``): the object's positions over the window mapped
+        through ``R(t_ref)^T R(t)``, so only its own motion against the world spreads the box.
+        For a camera that does not rotate both frames are the same."""
         if isinstance(window_us, bool) or int(window_us) != window_us or window_us <= 0:
             raise InputError.option("window_us", f"must be a positive integer, not {window_us!r}")
+        if frame not in ("image", "warped"):
+            raise InputError.option("frame", f"must be 'image' or 'warped', not {frame!r}")
+        if isinstance(reference_us, bool) or int(reference_us) != reference_us \
+                or not 0 <= reference_us <= window_us:
+            raise InputError.option("reference_us", f"must be an integer in [0, window_us], "
+                                    f"not {reference_us!r}")
         window_us = int(window_us)
         t0 = self.first_event_us() if t_origin_us is None else int(t_origin_us)
         dur = self.duration_us
@@ -931,8 +956,15 @@ class SyntheticRecording(Recording):
             ts = (t0 + wins[:, None] * window_us + offs[None, :]).astype(np.float64)
             flat = np.clip(ts.ravel(), 0.0, float(dur))         # the scene ends at dur
             rots = self._attitude.at(flat) if c.rotates else None
+            start_rots = None
+            if rots is not None and frame == "warped":
+                refs = np.clip(ts[:, 0] + int(reference_us), 0.0, float(dur))
+                start_rots = np.repeat(self._attitude.at(refs), len(offs), axis=0)
             for obj in self._objects:
-                x, y, ok = self._object_image(obj, flat, rots)
+                if start_rots is None:
+                    x, y, ok = self._object_image(obj, flat, rots)
+                else:
+                    x, y, ok = self._object_start_frame(obj, flat, rots, start_rots)
                 shape = ts.shape
                 col_lo = np.floor(x - obj.hw + 0.5).reshape(shape)
                 col_hi = np.ceil(x + obj.hw - 0.5).reshape(shape)

@@ -82,6 +82,10 @@ def test_unknown_format(capsys, tmp_path):
     ("--binning", "3", "option --binning"),
     ("--morphology", "erode", "option --morphology"),
     ("--engine", "gpu", "option --engine"),
+    ("--threshold-cap", "1.5", "option --threshold-cap: must be a number in [-1, 1] or none"),
+    ("--threshold-cap", "high", "option --threshold-cap: must be a number in [-1, 1] or none"),
+    ("--gate-rad-s", "-1", "option --gate-rad-s: must be a positive number or none"),
+    ("--warp-reference", "end", "option --warp-reference: must be one of start, centre"),
 ])
 def test_bad_option_values(capsys, rec, option, value, needle):
     warp = [] if option == "--warp" else ["--warp", "none"]

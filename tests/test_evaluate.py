@@ -193,3 +193,34 @@ def test_adaptive_window_rule_and_windows():
     assert [w.index for w in wins] == list(range(len(wins)))
     with pytest.raises(ValueError, match="multiples"):
         AdaptiveWindow(10, first_us=10_000, min_us=3_000)
+
+
+def test_threshold_schedule_cap_and_gate():
+    """min(b + a|omega|, cap), and 1 (nothing passes) from the gate rate on."""
+    from evcollide.golden.params import AlgorithmParams, profile
+    p = AlgorithmParams(threshold=-1.0, adaptive_a=50.0, threshold_cap=0.15, gate_rad_s=1.0)
+    for w, want in ((0.0, -1.0), (0.01, -0.5), (0.023, 0.15), (0.5, 0.15), (0.999, 0.15),
+                    (1.0, 1.0), (7.0, 1.0)):
+        got = p.window_threshold(w)
+        assert got == pytest.approx(want), f"|omega| = {w} rad/s: threshold {got}, not {want}"
+    # without cap and gate it is the published b + a|omega| (backward compatible)
+    assert AlgorithmParams(threshold=0.2, adaptive_a=2.0).window_threshold(0.5) == 1.2
+    assert profile("dissertation").window_threshold(3.0) == 0.2
+    for bad in (dict(threshold_cap=1.5), dict(gate_rad_s=0.0)):
+        with pytest.raises(ValueError) as err:
+            AlgorithmParams(**bad)
+        assert next(iter(bad)) in str(err.value), err.value
+
+
+def test_evaluate_threshold_cap_option_and_extra_preset(tmp_path):
+    doc = _run(tmp_path, "--preset", "dynamic_slow_1", "--seed", "3", "--duration", "0.04",
+               "--window-ms", "20", "--threshold-cap", "0.15")
+    run = doc["runs"][0]
+    assert run["params"]["threshold_cap"] == 0.15, run["params"]
+    assert set(doc["presets"]) == {"dynamic_slow_1"}, doc["presets"].keys()
+    assert doc["presets"]["dynamic_slow_1"]["windows"] == 2, doc["presets"]["dynamic_slow_1"]
+
+
+def test_truth_frame_follows_the_warp():
+    from evcollide.host.evaluate import truth_frame
+    assert [truth_frame(w) for w in ("pinhole", "seed", "none")] == ["warped", "warped", "image"]

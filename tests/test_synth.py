@@ -9,7 +9,8 @@ import pytest
 
 from evcollide.golden.types import EVENT_DTYPE
 from evcollide.host.errors import InputError
-from evcollide.host.scenarios import (PRESETS, demo_scene, make_scene, parse_override)
+from evcollide.host.scenarios import (EXTRA_PRESETS, PRESETS, demo_scene, make_scene,
+                                      parse_override, preset)
 from evcollide.host.synth import (LABEL_BACKGROUND, LABEL_NOISE, Box, ObjectSpec, SceneConfig,
                                   SyntheticRecording, _exp_so3)
 
@@ -286,6 +287,43 @@ def test_ground_truth_boxes_contain_object_events():
         assert frac > 0.97, f"object {obj}: {frac:.3f} of its events inside its boxes"
 
 
+def test_ground_truth_start_frame_follows_the_compensated_object():
+    """frame="warped": the object's positions seen from the attitude at the warp's reference
+    time (the window start by default). A
+    world-fixed object that does not move is a constant box there (the camera's motion is
+    compensated away), while its image box grows with the rotation; a still camera gives the
+    same boxes in both frames."""
+    still = ObjectSpec(size_px=(12, 12), start_px=(60, 45), velocity_pxps=(0, 0))
+    rec = SyntheticRecording(small(omega_offset_dps=(0.0, 200.0, 0.0), objects=(still,),
+                                   duration_s=0.04, **QUIET))
+    image = rec.ground_truth(20_000, 0)
+    start = rec.ground_truth(20_000, 0, frame="warped")
+    for k in range(2):
+        b, s = image[k][0], start[k][0]
+        w_img, w_start = b.col_max - b.col_min + 1, s.col_max - s.col_min + 1
+        # 200 deg/s = 3.49 rad/s at f = 100: 7 px of image motion in 20 ms
+        assert w_img >= 12 + 6, f"window {k}: image box {w_img} px wide, expected >= 18"
+        assert w_start <= 13, f"window {k}: start-frame box {w_start} px wide, expected <= 13"
+        assert s.row_max - s.row_min == b.row_max - b.row_min, f"window {k}: rows differ"
+        assert not s.moving and not b.moving, f"window {k}: a world-fixed object moved"
+    # window 0 starts at R = I: its start-frame box is the reference-plane box
+    assert (start[0][0].col_min, start[0][0].col_max) == (54, 66), start[0]
+    # the window centre as reference: the box sits where the camera looks at mid-window,
+    # 3.5 px (half the window's image motion) from the start frame's box
+    centre = rec.ground_truth(20_000, 0, frame="warped", reference_us=10_000)
+    shift = (centre[0][0].col_min + centre[0][0].col_max) / 2 - 60
+    assert abs(abs(shift) - 3.5) <= 1.0, f"centre-frame box shifted by {shift} px, expected 3.5"
+    plain = SyntheticRecording(small(objects=(ObjectSpec(),), duration_s=0.03))
+    assert plain.ground_truth(10_000, 0, frame="warped") == plain.ground_truth(10_000, 0)
+    with pytest.raises(InputError) as err:
+        rec.ground_truth(10_000, frame="world")
+    assert str(err.value) == "option frame: must be 'image' or 'warped', not 'world'"
+    with pytest.raises(InputError) as err:
+        rec.ground_truth(10_000, frame="warped", reference_us=20_000)
+    assert str(err.value) == ("option reference_us: must be an integer in [0, window_us], "
+                              "not 20000")
+
+
 def test_ground_truth_hidden_and_static_objects():
     gone = ObjectSpec(start_px=(-100, 45), velocity_pxps=(0, 0))
     still = ObjectSpec(start_px=(60, 45), velocity_pxps=(0, 0))
@@ -352,9 +390,9 @@ def test_preset_overrides():
     assert PRESETS["static"](rotation_dps=(1, 2, 3)).omega_amp_dps == (1.0, 2.0, 3.0)
 
 
-@pytest.mark.parametrize("name", list(PRESETS))
+@pytest.mark.parametrize("name", list(PRESETS) + list(EXTRA_PRESETS))
 def test_every_preset_builds_and_yields_events(name):
-    cfg = PRESETS[name]()
+    cfg = preset(name)()
     assert cfg.width == 240 and cfg.height == 180 and cfg.noise_rate_hz > 0
     assert cfg.hot_pixels > 0 and cfg.gyro_noise_rad_s > 0 and any(cfg.gyro_bias_rad_s)
     rotating = name == "dynamic_camera" or name.startswith("dynamic_") and \
@@ -363,8 +401,14 @@ def test_every_preset_builds_and_yields_events(name):
     assert (50 <= peak <= 500) if rotating else peak == 0, f"{name}: peak {peak} deg/s"
     n_obj = {"static": 0, "dynamic_camera": 0, "dynamic_object_1": 1, "dynamic_object_2": 1,
              "dynamic_object_3": 2, "dynamic_object_4": 3, "dynamic_1": 1, "dynamic_2": 2,
-             "dynamic_3": 3}[name]
+             "dynamic_3": 3, "dynamic_slow_1": 1, "dynamic_slow_2": 2, "dynamic_slow_3": 3}[name]
     assert len(cfg.objects) == n_obj
+    if name in ("dynamic_1", "dynamic_2", "dynamic_3"):
+        # UAV collision scenes: textured objects at several hundred px/s
+        for i, o in enumerate(cfg.objects):
+            speed = math.hypot(*o.velocity_pxps)
+            assert 0.3 <= o.texture_contrast <= 0.8, f"{name}: object {i} texture"
+            assert 300 <= speed <= 1500, f"{name}: object {i} at {speed:.0f} px/s"
     for o in cfg.objects:
         assert 15 <= max(o.size_px) <= 40, f"{name}: object size {o.size_px}"
     if name in ("dynamic_object_2", "dynamic_object_4"):
@@ -380,6 +424,15 @@ def test_every_preset_builds_and_yields_events(name):
     if n_obj:
         assert n_ob > 0, f"{name}: objects made no events"
         assert any(rec.ground_truth(10_000)), f"{name}: no ground-truth boxes"
+
+
+def test_extra_presets_are_outside_all():
+    assert set(EXTRA_PRESETS) == {"dynamic_slow_1", "dynamic_slow_2", "dynamic_slow_3"}
+    assert not set(EXTRA_PRESETS) & set(PRESETS)
+    # the first study's rotating scenes, unchanged: untextured disc at 120 px/s
+    o = EXTRA_PRESETS["dynamic_slow_1"]().objects[0]
+    assert o.velocity_pxps == (120.0, 0.0) and o.texture_contrast == 0.0, o
+    assert make_scene("dynamic_slow_2", duration_s=0.01).config.name == "dynamic_slow_2"
 
 
 def test_demo_scene():
