@@ -28,16 +28,16 @@ stage ahead of its use and the final 2:1 forward is the only logic between the r
 and the adder (the loop ``r -> mux -> +1/+tau -> r``).
 
 Window close (``CLOSE`` item from the WarpUnit): the input stops (``ready`` low) until the
-pipeline is empty (``R + F + 1`` = 12 clocks), then a :data:`Layouts.window_info` record is
-loaded into the output register ``o_info`` (window counters, ``thr_fx``, totals ``n``/``s``, ``saturated``,
-``bank``, ``empty = (n == 0)``, ``stalls``) and the totals restart. A non-empty window hands its
-bank to the Scanner and the accumulator swaps to the other bank, which must be clean: if the
-Scanner has not finished clearing it (window k+1 closed before the scan of window k ended), or
-``o_info`` still holds the previous record, the close waits; every clock it waits (after the
-drain) is counted in that window's ``stalls``. An empty window keeps its bank (nothing was
-written), so runs of empty windows cost no scan and no swap. Hence the bank of window k is
-not ``k % 2`` as in the golden model but toggles at each non-empty window: the observable
-results are the same.
+pipeline is empty (``R + F + 2`` = 13 clocks: the emptiness flag is registered), then a
+:data:`Layouts.window_info` record is loaded into the output register ``o_info`` (window
+counters, ``thr_fx``, totals ``n``/``s``, ``saturated``, ``bank``, ``empty = (n == 0)``,
+``stalls``) and the totals restart. A non-empty window hands its bank to the Scanner and the
+accumulator swaps to the other bank, which must be clean: if the Scanner has not finished
+clearing it (window k+1 closed before the scan of window k ended), or ``o_info`` still holds the
+previous record, the close waits; every clock it waits (after the drain) is counted in that
+window's ``stalls``. An empty window keeps its bank (nothing was written), so runs of empty
+windows cost no scan and no swap. Hence the bank of window k is not ``k % 2`` as in the golden
+model but toggles at each non-empty window: the observable results are the same.
 
 Reset: registers restart, and before the first event both banks are cleared, one address a
 clock (``pixels`` clocks, ``i_stream`` not ready meanwhile), so a reset in the middle of a window
@@ -105,13 +105,15 @@ class Accumulator(wiring.Component):
 
     Parameters: ``config``; ``lanes``: the banks' block structure (default
     ``config.memory()['ebr_lanes']``; tests pass small depths to exercise the block
-    multiplexers); ``poison_collisions`` (simulation only, see :class:`Bank`). Members:
+    multiplexers); ``poison_collisions`` (simulation only, see :class:`Bank`);
+    ``bank_primitive``: the banks' memories (:data:`~.bank.PRIMITIVES`: ``"memory"``, the
+    portable default, or ``"dp16kd"``, ECP5 instances for the board top). Members:
     ``i_stream`` (``Layouts.warp_item``), ``o_info``
     (``Layouts.window_info``), ``scan`` (``In(ScanPort)``), ``acc_bank`` and ``busy`` (status).
     """
 
     def __init__(self, config: PipelineConfig, lanes=None, t_bits: int = 32,
-                 poison_collisions: bool = False):
+                 poison_collisions: bool = False, bank_primitive: str = "memory"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"Accumulator config must be a PipelineConfig, "
                                          f"not {config!r}"))
@@ -119,6 +121,7 @@ class Accumulator(wiring.Component):
         self._lay = layouts(config, t_bits)
         self._lanes = tuple(config.memory()["ebr_lanes"] if lanes is None else lanes)
         self._poison = bool(poison_collisions)
+        self._primitive = bank_primitive
         lay = self._lay
         super().__init__({
             "i_stream": In(stream.Signature(lay.warp_item)),
@@ -142,7 +145,8 @@ class Accumulator(wiring.Component):
         cmax = cfg.count_max
         banks = []
         for b in range(2):
-            bank = Bank(cfg.pixels, lay.cell_bits, self._lanes, self._poison)
+            bank = Bank(cfg.pixels, lay.cell_bits, self._lanes, self._poison,
+                        primitive=self._primitive)
             m.submodules[f"bank{b}"] = bank
             banks.append(bank)
 
@@ -224,11 +228,14 @@ class Accumulator(wiring.Component):
         n_tot = Signal(lay.n_bits)
         s_tot = Signal(lay.s_bits)
         sat = Signal(lay.status_bits)
+        # any_stored = (n_tot != 0), kept as a flip-flop so the close's hand-off decision does
+        # not wait for a wide compare.
+        any_stored = Signal()
         restart = Signal()
         with m.If(restart):
-            m.d.sync += [n_tot.eq(0), s_tot.eq(0), sat.eq(0)]
+            m.d.sync += [n_tot.eq(0), s_tot.eq(0), sat.eq(0), any_stored.eq(0)]
         with m.Elif(stored):
-            m.d.sync += [n_tot.eq(n_tot + 1), s_tot.eq(s_tot + ec["tau"])]
+            m.d.sync += [n_tot.eq(n_tot + 1), s_tot.eq(s_tot + ec["tau"]), any_stored.eq(1)]
         with m.Elif(ec["valid"]):
             m.d.sync += sat.eq(sat_add(sat, 1))
 
@@ -258,8 +265,11 @@ class Accumulator(wiring.Component):
         close_f = Signal(lay.warp_item)
         stalls = Signal(lay.status_bits)
         o = self.o_info
-        drained = ~Cat(*(st["valid"] for st in e + [r] + h)).any()
-        empty = n_tot == 0
+        # drained: no event in the read-modify-write pipeline, registered (it is the state of
+        # the clock before; in CLOSE no event enters, so it stays true once true).
+        drained = Signal()
+        m.d.sync += drained.eq(~Cat(*(st["valid"] for st in e + [r] + h)).any())
+        empty = ~any_stored
         bank_free = empty | ~busy.bit_select(~acc_bank, 1)
         out_free = ~o.valid | o.ready
         handoff = Signal()

@@ -34,21 +34,78 @@ read-before-write result Amaranth's semantics promise: measured on davis240's ac
 that multiplexer sat on the critical path (EBR clock-to-output 5.8 ns, then routing, then the
 LUT). ``poison_collisions=True`` (simulation only) makes the data of a colliding read all ones,
 so the tests prove the results never depend on it.
+
+Primitive (``primitive``). ``"memory"`` (default, portable, simulates): ``lib.memory.Memory``
+blocks, which Yosys maps to DP16KD with ``REGMODE = NOREG`` (its ECP5 memory mapping cannot
+absorb the first register into the block's output register), so every block's 5.8 ns
+clock-to-output plus the route to its first register must fit in a clock: 86-101 MHz by
+placement seed. ``"dp16kd"`` (the ULX3S top): each block is an ``Instance("DP16KD")`` with
+``REGMODE_B = "OUTREG"``, the first register being the block's own output register (same
+latency, same results; clock-to-output about 1 ns): the davis240 accumulator placed and routed
+alone reaches 124 MHz. Port A writes, port B reads; the mode follows the block depth (1024 x 18,
+2048 x 9, 4096 x 4, 8192 x 2, 16384 x 1). Tests simulate it with a behavioural model of the
+primitive (tests/test_hdl_accumulator.py).
 """
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Module, Mux, Signal
+from amaranth.hdl import Cat, ClockSignal, Const, Instance, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .checks import check_int, reject
 
-__all__ = ["BANK_LATENCY", "BANK_WRITE_LATENCY", "Bank"]
+__all__ = ["BANK_LATENCY", "BANK_WRITE_LATENCY", "PRIMITIVES", "Bank"]
 
 BANK_LATENCY = 4
 BANK_WRITE_LATENCY = 1
+#: Memory implementations: ``"memory"`` (``lib.memory.Memory``, portable, simulates) and
+#: ``"dp16kd"`` (an ECP5 ``DP16KD`` instance per block with its output register in use).
+PRIMITIVES = ("memory", "dp16kd")
+
+# DP16KD data width by block depth (the 16 kbit block's modes) and the address shift: in the
+# x18 mode the address sits on AD[13:4] (AD[1:0] are the write port's byte enables), x9 on
+# AD[13:3], x4 on AD[13:2], x2 on AD[13:1], x1 on AD[13:0].
+_DP16KD_MODE = {1024: (18, 4), 2048: (9, 3), 4096: (4, 2), 8192: (2, 1), 16384: (1, 0)}
+
+
+def _dp16kd(m, name, depth, bits, rd_addr, wr_addr, wr_data, wr_en, rd_q):
+    """One DP16KD block: port A writes, port B reads with ``REGMODE_B = "OUTREG"``, so
+    ``rd_q`` is the data of the address presented two clocks earlier (the synchronous read
+    and the block's own output register: the same timing as a ``Memory`` read port followed
+    by one register, without the 5.8 ns clock-to-output of the unregistered mode)."""
+    width, shift = _DP16KD_MODE[max(1024, depth)]
+    wa = Signal(14 - shift, name=f"{name}_wa")
+    ra = Signal(14 - shift, name=f"{name}_ra")
+    m.d.comb += [wa.eq(wr_addr), ra.eq(rd_addr)]
+    # x18: AD[1:0] are the byte enables (both bytes written), AD[3:2] unused.
+    low = Const(0b11, shift) if shift == 4 else Const(0, shift)
+    ada = Cat(low, wa)
+    adb = Cat(Const(0, shift), ra)
+    di = Cat(wr_data, Const(0, 18 - bits))
+    do = Signal(18, name=f"{name}_do")
+    ports = {}
+    for k in range(14):
+        ports[f"i_ADA{k}"] = ada[k]
+        ports[f"i_ADB{k}"] = adb[k]
+    for k in range(18):
+        ports[f"i_DIA{k}"] = di[k]
+        ports[f"i_DIB{k}"] = 0
+        ports[f"o_DOB{k}"] = do[k]
+    for k in range(3):
+        ports[f"i_CSA{k}"] = 0
+        ports[f"i_CSB{k}"] = 0
+    m.submodules[name] = Instance(
+        "DP16KD",
+        p_DATA_WIDTH_A=width, p_DATA_WIDTH_B=width, p_REGMODE_A="NOREG",
+        p_REGMODE_B="OUTREG", p_RESETMODE="SYNC", p_ASYNC_RESET_RELEASE="SYNC",
+        p_CSDECODE_A="0b000", p_CSDECODE_B="0b000", p_WRITEMODE_A="NORMAL",
+        p_WRITEMODE_B="NORMAL", p_GSR="DISABLED",
+        i_CLKA=ClockSignal(), i_CEA=1, i_OCEA=1, i_WEA=wr_en, i_RSTA=0,
+        i_CLKB=ClockSignal(), i_CEB=1, i_OCEB=1, i_WEB=0, i_RSTB=0,
+        **ports)
+    m.d.comb += rd_q.eq(do[:bits])
 
 
 class Bank(wiring.Component):
@@ -62,7 +119,12 @@ class Bank(wiring.Component):
     later), ``wr_addr``, ``wr_data``, ``wr_en`` (In).
     """
 
-    def __init__(self, pixels: int, cell_bits: int, lanes, poison_collisions: bool = False):
+    def __init__(self, pixels: int, cell_bits: int, lanes, poison_collisions: bool = False,
+                 primitive: str = "memory"):
+        if primitive not in PRIMITIVES:
+            raise reject(self, ValueError(f"Bank primitive must be one of "
+                                          f"{', '.join(PRIMITIVES)}, not {primitive!r}"))
+        self._primitive = primitive
         self._pixels = check_int(self, "pixels", pixels, 1)
         self._cell_bits = check_int(self, "cell_bits", cell_bits, 1)
         try:
@@ -84,6 +146,11 @@ class Bank(wiring.Component):
                 placed.append((d, min(b, left)))
                 left -= min(b, left)
         self._lanes = tuple(placed)
+        if primitive == "dp16kd" and any(d > 16384 or b > _DP16KD_MODE[max(1024, d)][0]
+                                         for d, b in placed):
+            raise reject(self, ValueError(f"Bank lanes must fit one DP16KD each (depth <= "
+                                          f"16384, bits <= 16384 // depth, 18 at most), not "
+                                          f"{lanes!r}"))
         self._poison = bool(poison_collisions)
         addr_bits = max(1, (pixels - 1).bit_length())
         super().__init__({
@@ -126,25 +193,32 @@ class Bank(wiring.Component):
             regs = []
             for b in range(n_blocks):
                 bd = min(depth, self._pixels - b * depth)
-                mem = Memory(shape=bits, depth=bd, init=[], attrs={"no_rw_check": 1})
-                m.submodules[f"l{li}_b{b}"] = mem
-                rd = mem.read_port()
-                wr = mem.write_port()
                 we = Signal(name=f"l{li}_b{b}_we")
                 m.d.sync += we.eq(self.wr_en & ((self.wr_addr >> shift) == b))
-                m.d.comb += [
-                    rd.addr.eq(self.rd_addr[:shift] if shift else 0),
-                    wr.addr.eq(wa[:shift] if shift else 0),
-                    wr.data.eq(wd[lo:lo + bits]),
-                    wr.en.eq(we),
-                ]
                 # Two reset-less registers behind each EBR: the first can sit next to the
                 # block (the EBR's clock-to-output alone is 5.8 ns on ECP5 without its output
                 # register), the second next to the lane multiplexer, so neither the long
                 # route across the die nor the multiplexer shares a clock with that delay.
+                # With the DP16KD primitive the first is the block's own output register.
                 q1 = Signal(bits, name=f"l{li}_b{b}_q1", reset_less=True)
                 q2 = Signal(bits, name=f"l{li}_b{b}_q2", reset_less=True)
-                m.d.sync += [q1.eq(rd.data), q2.eq(q1)]
+                if self._primitive == "dp16kd":
+                    _dp16kd(m, f"l{li}_b{b}", depth, bits,
+                            self.rd_addr[:shift] if shift else Const(0, 1),
+                            wa[:shift] if shift else Const(0, 1), wd[lo:lo + bits], we, q1)
+                else:
+                    mem = Memory(shape=bits, depth=bd, init=[], attrs={"no_rw_check": 1})
+                    m.submodules[f"l{li}_b{b}"] = mem
+                    rd = mem.read_port()
+                    wr = mem.write_port()
+                    m.d.comb += [
+                        rd.addr.eq(self.rd_addr[:shift] if shift else 0),
+                        wr.addr.eq(wa[:shift] if shift else 0),
+                        wr.data.eq(wd[lo:lo + bits]),
+                        wr.en.eq(we),
+                    ]
+                    m.d.sync += q1.eq(rd.data)
+                m.d.sync += q2.eq(q1)
                 regs.append(q2)
             q = Signal(bits, name=f"l{li}_q", reset_less=True)
             with m.Switch(sel3):

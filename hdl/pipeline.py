@@ -36,7 +36,7 @@ mode and FIFO depth. Run-time: the per-window coefficients and threshold, the sc
 ``count_min``.
 
 Flow of a window through the ping-pong: window k accumulates into bank A while the Scanner reads
-and clears bank B (window k-1); at window k's close the Accumulator drains (12 clocks), hands
+and clears bank B (window k-1); at window k's close the Accumulator drains (13 clocks), hands
 the record of window k to the MeanUnit and swaps to bank B, which must be clean: if window k
 closed before the scan of window k-1 finished, the close waits (input backpressure) and the wait
 is counted in window k's ``STALLS`` word. An empty window keeps its bank and costs no scan.
@@ -73,12 +73,13 @@ class EventPipeline(wiring.Component):
     ``input_fifo_depth`` (>= 2); ``lanes`` (bank block structure, default from
     ``config.memory()``); ``t_bits`` (input timestamp width, default 32);
     ``poison_collisions`` (simulation only: a bank read colliding with a write returns all
-    ones, proving the design never uses it; see :mod:`.bank`).
+    ones, proving the design never uses it; see :mod:`.bank`); ``bank_primitive``
+    (``"memory"``, or ``"dp16kd"`` for an ECP5 board top: see :class:`.bank.Bank`).
     """
 
     def __init__(self, config: PipelineConfig, *, overflow: str = "stall",
                  input_fifo_depth: int = 16, lanes=None, t_bits: int = 32,
-                 poison_collisions: bool = False):
+                 poison_collisions: bool = False, bank_primitive: str = "memory"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"EventPipeline config must be a PipelineConfig, "
                                          f"not {config!r}"))
@@ -90,6 +91,7 @@ class EventPipeline(wiring.Component):
         self._fifo_depth = check_int(self, "input_fifo_depth", input_fifo_depth, 2)
         self._lanes = lanes
         self._poison = bool(poison_collisions)
+        self._primitive = bank_primitive
         self._t_bits = check_int(self, "t_bits", t_bits, 2, 64)
         self._lay = lay = layouts(config, t_bits)
         super().__init__({
@@ -120,7 +122,8 @@ class EventPipeline(wiring.Component):
         m.submodules.clock = clock = WindowClock(cfg, tb)
         m.submodules.warp = warp = WarpUnit(cfg, tb)
         m.submodules.acc = acc = Accumulator(cfg, lanes=self._lanes, t_bits=tb,
-                                             poison_collisions=self._poison)
+                                             poison_collisions=self._poison,
+                                             bank_primitive=self._primitive)
         m.submodules.mean = mean = MeanUnit(cfg, tb)
         m.submodules.scanner = scanner = Scanner(cfg, tb)
         m.submodules.status_fifo = status_fifo = StreamFIFO(self._lay.window_info, 4)

@@ -27,8 +27,9 @@ from pathlib import Path
 
 from evcollide.host.errors import InputError
 
-__all__ = ["BOARDS", "TOOLCHAIN_DEFAULTS", "DEFAULT_NEXTPNR_OPTS", "board_config", "configure_parser", "run_build",
-           "parse_report", "build_bitstream", "configure_run_parser", "run_board"]
+__all__ = ["BOARDS", "TOOLCHAIN_DEFAULTS", "DEFAULT_NEXTPNR_OPTS", "board_config",
+           "configure_parser", "run_build", "parse_report", "build_bitstream",
+           "configure_run_parser", "run_board"]
 
 #: Supported boards: name -> (amaranth-boards platform class path, top-level class path).
 BOARDS = {

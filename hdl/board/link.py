@@ -12,9 +12,10 @@ hardware that speaks it.
   messages. A serialiser writes one byte a clock into a 4096-byte FIFO that feeds
   ``o_stream`` (the UART transmitter).
   Mask messages that find less than the longest mask message plus ``LinkFormat.reserve`` plus
-  2 bytes free in the FIFO (a flag registered a clock ahead) are dropped, with every later mask message of the window (the host gets a raster
-  prefix), and their pixels counted in ``pixels_dropped``: the link never stalls the pipeline
-  for a dense mask. Control messages wait for room instead (the reserve makes that rare).
+  2 bytes free in the FIFO (a flag registered a clock ahead) are dropped, with every later
+  mask message of the window (the host gets a raster prefix), and their pixels counted in
+  ``pixels_dropped``: the link never stalls the pipeline for a dense mask. Control messages
+  wait for room instead (the reserve makes that rare).
   Throughput: a run of ``n`` pixels is absorbed at one pixel a clock; closing it costs the
   message's clocks (a ROW 2, a RUN 3) while the input waits, so a mask of isolated pixels
   (impossible after the 4x4 opening) stalls the scan about 5 clocks a pixel.

@@ -119,6 +119,9 @@ class ULX3SBoardTop(Elaboratable):
         self.baud = int(baud)
         self.pll = pll_params()
         self.divisor = divisor_for(PLL_HZ, self.baud)
+        # The banks as DP16KD instances with their output registers (hdl/bank.py): the
+        # EBR's clock-to-output drops from 5.8 ns to about 1 ns at the same latency.
+        core_kwargs.setdefault("bank_primitive", "dp16kd")
         self.core = BoardCore(config, divisor=self.divisor, **core_kwargs)
 
     def elaborate(self, platform):
