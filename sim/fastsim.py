@@ -1,11 +1,20 @@
 """The fast whole-recording simulation: the exported top level in a Verilator C++ testbench.
 
 :func:`build_fastsim` exports the :class:`~evcollide.sim.verilog.ProbedPipeline` of a
-configuration, writes ``harness_config.h`` (port widths, probe and ready presence) and builds
-``sim/harness/harness.cpp`` with it through ``verilator --cc --exe --build``. The build is cached
-in ``build_root()/fast/<hash>`` by a hash of the Verilog, the harness source, the generated
-header and the Verilator flags; a lock file serialises concurrent builders (pytest-xdist), and
-a build is marked complete only when it finished (a failed build is rebuilt from scratch).
+configuration in a bank geometry (``sim``, the default: one memory per bank; ``board``: the
+board's EBR blocks, see :mod:`evcollide.sim.verilog`), strips the all-zero memory initial
+blocks, writes ``harness_config.h`` (port widths, probe and ready presence) and builds
+``sim/harness/harness.cpp`` with it through ``verilator --cc --exe --build``. The export is
+cached in ``build_root()/fast/export`` by a hash of the sources it depends on and its
+arguments, the build in ``build_root()/fast/<hash>`` by a hash of the Verilog, the harness
+source, the generated header and the Verilator flags; a lock file serialises concurrent
+builders (pytest-xdist), and a build is marked complete only when it finished (a failed build
+is rebuilt from scratch).
+
+Speed (clocks per CPU second, ``evcollide bench``): a Verilator model evaluates every memory
+block's read port, output registers and write enable on every clock, so with the board's
+blocks the speed falls with the frame (1.2 M at 240 x 180, 57 blocks a bank, about 0.3 M at
+600 x 476, 489 blocks a bank); with the ``sim`` geometry it is about 2 M at every frame.
 
 :class:`FastSim` runs one harness process and speaks its stdin/stdout protocol (described at
 the top of ``harness.cpp``): queue input items (each with the earliest clock it may be offered,

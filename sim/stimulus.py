@@ -10,6 +10,9 @@ streams are sorted EVENT_DTYPE arrays whose first event opens window 0 at ``t0``
 * :func:`pixel_bursts`: bursts on one to three pixels at every spacing (the accumulator's
   read-modify-write forwarding) and counts far beyond ``2**C - 1`` (saturation).
 * :func:`sparse_stream`: long runs of empty windows between events.
+* :func:`threshold_ties`: pixels exactly on the time test's threshold (and one LSB of
+  ``thr_fx`` either side), the case that an off-by-one in a time sum, the mean or the compare
+  flips.
 * :func:`window_list`: the :class:`~evcollide.host.windows.Window` list of a stream.
 * :class:`CoeffPlan`: per-window :class:`~evcollide.golden.config.WindowCoeffs`: zero,
   realistic (a pinhole camera at random rates, the config's principal point) or extreme
@@ -23,8 +26,8 @@ import numpy as np
 from evcollide.golden.config import PipelineConfig, WindowCoeffs
 from evcollide.golden.types import Camera, make_events
 
-__all__ = ["random_stream", "pixel_bursts", "sparse_stream", "window_list", "CoeffPlan",
-           "config_camera"]
+__all__ = ["random_stream", "pixel_bursts", "sparse_stream", "threshold_ties", "window_list",
+           "CoeffPlan", "config_camera"]
 
 
 def _sorted(t, x, y, p) -> np.ndarray:
@@ -128,6 +131,43 @@ def sparse_stream(config: PipelineConfig, seed: int, t0: int = 1000, late=(1,)) 
         ys.append(np.tile(gy.ravel(), 2))
     ts[0][0] = t0
     return _sorted(ts, xs, ys, [np.zeros(len(t), np.int64) for t in ts])
+
+
+def threshold_ties(config: PipelineConfig, t0: int = 1000, side: int = 6,
+                   repeats: int = 2) -> tuple[np.ndarray, list[int], list[str]]:
+    """Five windows on the time test's threshold, for the ``time`` score with zero warp
+    coefficients: ``(events, thr_fx per window, expectation per window)``.
+
+    Every event of a window's block has the same timestamp, so each cell of it has
+    ``tsum = count * tau`` and the window's mean is exactly ``tau * 2**F``: with ``thr_fx = 0``
+    the test ``(tsum << F) > count * K`` is a tie (nothing set), with ``thr_fx = -1`` it holds
+    for every cell. Window 0: one event at ``t0`` (the origin); 1: block A, tie (``"none"``);
+    2: block A, ``thr_fx = -1`` (``"A"``: all of A set before morphology); 3: blocks A and B
+    at a quarter and three quarters of the window, tie on neither (``"B"``: B set, A not);
+    4: block A, ``thr_fx = +1`` (``"none"``). Blocks are ``side x side`` cells (at most what
+    the frame holds, at least 4 so that they survive a 4x4 opening), ``repeats`` events per
+    cell, cell ``(r, c)`` fed from sensor pixel ``(r * binning, c * binning)``."""
+    W, b = config.window_us, config.binning
+    side = int(min(side, (config.acc_width - 2) // 2, config.acc_height - 2))
+    if side < 4:
+        raise ValueError(f"threshold_ties needs a frame of at least 10 x 6 cells, not "
+                         f"{config.acc_width} x {config.acc_height}")
+    rr, cc = np.meshgrid(np.arange(side), np.arange(side), indexing="ij")
+    rows = np.repeat((1 + rr).ravel(), repeats)
+    a_cols = np.repeat((1 + cc).ravel(), repeats)
+    b_cols = a_cols + side + 1
+
+    def block(t, cols):
+        n = rows.shape[0]
+        return make_events(np.full(n, t, np.int64), cols * b, rows * b, np.zeros(n, np.uint8))
+
+    parts = [make_events(np.array([t0]), np.array([0]), np.array([0]), np.array([0]))]
+    parts.append(block(t0 + W + W // 2, a_cols))
+    parts.append(block(t0 + 2 * W + W // 2, a_cols))
+    parts.append(block(t0 + 3 * W + W // 4, a_cols))
+    parts.append(block(t0 + 3 * W + 3 * W // 4, b_cols))
+    parts.append(block(t0 + 4 * W + W // 2, a_cols))
+    return np.concatenate(parts), [0, 0, -1, 0, 1], ["any", "none", "A", "B", "none"]
 
 
 def window_list(config: PipelineConfig, events: np.ndarray, t0: int | None = None,

@@ -14,9 +14,10 @@ out within a clock budget) and the empty checks (nothing left expected, nothing 
 drivers idle, no partial window, no output word for a quiet period afterwards).
 
 Tests: random streams (all four score modes at run time), bursts on one pixel and saturation,
-empty and out-of-frame windows and invalid coordinates, timestamps wrapping at ``2**32``, reset
-in the middle of a window, a synthetic scene (``host.scenarios.make_scene``) and windows of the
-real recordings (when pytest passes their paths).
+empty and out-of-frame windows and invalid coordinates, cells exactly on the time threshold,
+timestamps wrapping at ``2**32``, reset in the middle of a window, a synthetic scene
+(``host.scenarios.make_scene``) and windows of the real recordings (when pytest passes their
+paths).
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from evcollide.golden.types import make_events
 from evcollide.hdl.codec import coeff_word, event_words, tick_word
 from evcollide.hdl.layouts import ScoreMode
 
-from .stimulus import CoeffPlan, pixel_bursts, random_stream, sparse_stream
+from .stimulus import (CoeffPlan, pixel_bursts, random_stream, sparse_stream,
+                       threshold_ties)
 from .tb_model import PipelineModel
 from .tb_scoreboard import InOrderScoreboard, MaskWordAssembler, compare_windows
 from .tb_stream import PACINGS, ClockPhases, ReadyDriver, StreamDriver, StreamMonitor
@@ -235,6 +237,27 @@ async def test_empty_out_of_frame_invalid(dut, idle, backpressure):
         f"window 1 must lose most of its events out of the frame: {st}"
     assert all(wins[k].status["events_in"] == 0 for k in range(2, 7)), \
         f"windows 2..6 must be empty: {[w.status['events_in'] for w in wins[2:7]]}"
+
+
+@cocotb.test()
+@cocotb.parametrize(**PACE)
+async def test_threshold_ties(dut, idle, backpressure):
+    """Cells exactly on the time test's threshold (stimulus.threshold_ties): a tie sets
+    nothing, one LSB of thr_fx below sets the block, two blocks either side of the mean.
+    An off-by-one in a cell's time sum, the totals, the mean or the compare flips a whole
+    block here, where random streams rarely put a pixel on the threshold."""
+    tb, seed = await _start(dut, idle, backpressure, "ties", score="time")
+    ev, thr, expect = threshold_ties(tb.config)
+    n = tb.send(ev, lambda k: WindowCoeffs(thr_fx=thr[k]))
+    await tb.drain(n, tb.budget(n, len(ev)))
+    # The stimulus is what it claims (the scoreboard has compared every window already).
+    wins = tb.assembler.windows
+    got = {k: len(wins[k].pixels) for k in range(1, 5)}
+    assert got[1] == 0 and got[4] == 0, f"tie windows 1 and 4 must set nothing: {got}"
+    assert got[2] > 0 and got[3] > 0, f"windows 2 and 3 must set pixels: {got}"
+    side_b = min(int(p[1]) for p in wins[3].pixels)
+    assert side_b > max(int(p[1]) for p in wins[2].pixels), \
+        f"window 3 must set block B only (columns from {side_b})"
 
 
 @cocotb.test()

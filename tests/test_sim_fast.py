@@ -177,6 +177,37 @@ def test_origin_marker_when_window_0_lacks_its_first_event(small):
             assert got[0].first_cycle is None and got[0].events == 0, label
 
 
+def test_fast_sim_speed_figure(small):
+    """bench's speed figure runs its windows through the RTL: every window scanned (P clocks
+    each) and its events one a clock; no limit on the speed itself (a shared machine)."""
+    from evcollide.sim.bench_rtl import fast_sim_speed
+    r = fast_sim_speed(small, windows=2)
+    n = small.pixels // 2
+    assert r["cycles"] >= 2 * (small.pixels + n), r
+    assert r["cpu_seconds"] > 0 and r["wall_seconds"] > 0, r
+    assert r["cycles_per_s"] == r["cycles"] / r["cpu_seconds"], r
+
+
+def test_threshold_ties(small):
+    """Cells exactly on the time threshold (stimulus.threshold_ties), time score at run
+    time: the RTL's images, score mask and mask equal the golden model's, and the stimulus
+    does what it claims (tie: nothing; one LSB below: the block; two blocks: the later)."""
+    from evcollide.sim.stimulus import threshold_ties
+    cfg = small.replace(score="time")
+    ev, thr, expect = threshold_ties(cfg)
+    wins = window_list(cfg, ev)
+    coeffs = [WindowCoeffs(thr_fx=v) for v in thr]
+    with RtlSession(small, score="time") as s:
+        got, _ = run_session(cfg, wins, coeffs, session=s)
+    exp = check_all(cfg, wins, coeffs, got, "ties")
+    for k, e in enumerate(expect):
+        n = int(exp[k].score_mask.sum())
+        if e == "none":
+            assert n == 0, f"window {k}: a tie must set no score bit, {n} set"
+        elif e in ("A", "B"):
+            assert n > 0, f"window {k}: block {e} must be set"
+
+
 def test_strip_zero_memory_init():
     from evcollide.sim.verilog import strip_zero_memory_init
     zero = "  initial begin\n    m[0] = 4'h0;\n    m[1] = 4'h0;\n  end\n"
