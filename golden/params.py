@@ -7,6 +7,9 @@ floating point, the golden model and the RTL in fixed point). Profiles:
   the window, i.e. 2 ms at 10 ms, 4x4 opening, DBSCAN eps 50 / min_samples 2, extents > 5).
 * ``default``: the profile the evaluation settles on (see docs/evaluation.md); every option it
   uses is implemented by the golden model and the RTL.
+* ``rotating``: the best single profile for a rotating camera (fast textured objects), with
+  the same levers; not the default (it misses slow objects of a still camera).
+  ``rotating_open``: its time-test-only variant, the base of the rank-erosion prototype.
 """
 
 from __future__ import annotations
@@ -121,6 +124,21 @@ PROFILES: dict[str, AlgorithmParams] = {
     # over 50 ms: docs/fixed-point.md, 'Warp reference').
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="close_open", eps=20.0, warp_reference="centre"),
+    # docs/evaluation.md, "Two regimes": the best single profile found for a ROTATING camera
+    # (fast textured objects) with the hardware's levers: 20 ms windows, the time test at
+    # min(-1 + 50|omega|, 0.15) (the count mask only while still) with at least 3 events a
+    # pixel, 4x4 closing then opening, warped to the window START (the centre makes the time
+    # test fire along the border where new scene enters). It does not find slow objects of a
+    # still camera (thin outlines at 20 ms, count_min 3) nor the DVXplorer person.
+    "rotating": AlgorithmParams(window_us=20_000, threshold=-1.0, adaptive_a=50.0,
+                                threshold_cap=0.15, score="time_and_count", count_min=3,
+                                morphology="close_open", eps=20.0, warp_reference="start"),
+    # The same with the time test alone and the published opening: the base of the "k of 16"
+    # rank-erosion prototype (evaluate --motion-profile rotating_open --motion-rank 12); with
+    # the all-16 erosion of today it keeps almost nothing.
+    "rotating_open": AlgorithmParams(window_us=20_000, threshold=-1.0, adaptive_a=50.0,
+                                     threshold_cap=0.15, score="time", morphology="open",
+                                     eps=20.0, warp_reference="start"),
 }
 
 

@@ -14,19 +14,33 @@ rotating camera, many objects) get short windows, quiet ones long windows.
 :func:`iter_adaptive_windows` builds these windows from the fixed ``quantum_us`` windows of
 :func:`evcollide.host.windows.iter_windows` by concatenation, so ordering, reordering limits and
 error messages are those of the fixed windowing.
+
+**Ego-motion modes (a hardware-request prototype, float engine only).** No single profile of
+the hardware's levers serves a still and a rotating camera (docs/evaluation.md, "Two
+regimes"): the still camera needs 50 ms windows and the count mask, the rotating one short
+windows, the time test warped to the window start and a sparser-tolerant erosion. With
+:class:`MotionModes` the host picks each window's profile from the IMU *before* the window
+starts (causal: the mean rate over ``lookback_us`` before it): below ``switch_rad_s`` the main
+(still) profile, from it the ``moving`` profile, whose erosion may be a "k of 16" rank erosion
+(:func:`rank_erode4x4`; 16 is the 4x4 erosion of today). :func:`run_modes` runs a recording
+that way. It needs, in hardware, a per-window window length and warp reference and a rank
+erosion (or a per-window ``count_min``): /work/notes/eval_request.md.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from evcollide.golden.params import AlgorithmParams
 from evcollide.golden.types import EVENT_DTYPE
 from evcollide.host.windows import Window
 
-__all__ = ["AdaptiveWindow", "iter_adaptive_windows"]
+__all__ = ["AdaptiveWindow", "iter_adaptive_windows", "rank_erode4x4", "rank_open4x4",
+           "MotionModes", "iter_mode_windows", "run_modes"]
 
 
 @dataclass(frozen=True)
@@ -83,3 +97,148 @@ def iter_adaptive_windows(fine: Iterable[Window], rule: AdaptiveWindow) -> Itera
         parts = [b.events for b in buf]
         ev = np.concatenate(parts) if parts else np.zeros(0, dtype=EVENT_DTYPE)
         yield Window(index, buf[0].t_start_us, buf[0].t_start_us + need * q, ev)
+
+
+# ----------------------------------------------------------------------------- ego-motion modes
+
+
+def rank_erode4x4(m: np.ndarray, k: int) -> np.ndarray:
+    """"k of 16" erosion: output pixel ``(r, c)`` is set iff at least ``k`` of the 16 pixels of
+    its 4x4 window (rows ``r-2 .. r+1``, columns ``c-2 .. c+1``, OpenCV's anchor) are set;
+    outside the image counts as set, as in OpenCV's erosion. ``k = 16`` is exactly
+    :func:`evcollide.golden.morphology.erode4x4`; ``k`` in 1..16. ``m``: 2-D bool; returns a
+    new bool array of its shape."""
+    if isinstance(k, bool) or int(k) != k or not 1 <= int(k) <= 16:
+        raise ValueError(f"k must be an integer in 1..16, not {k!r}")
+    m = np.asarray(m, dtype=bool)
+    if m.ndim != 2:
+        raise ValueError(f"mask must be 2-D, not shape {m.shape}")
+    h, w = m.shape
+    a = np.pad(m.astype(np.int32), ((2, 1), (2, 1)), constant_values=1)
+    c = np.zeros((h + 4, w + 4), dtype=np.int32)
+    c[1:, 1:] = a.cumsum(0).cumsum(1)
+    total = c[4:, 4:] - c[:-4, 4:] - c[4:, :-4] + c[:-4, :-4]
+    return total >= int(k)
+
+
+def rank_open4x4(m: np.ndarray, k: int, close_first: bool = False) -> np.ndarray:
+    """The opening with the rank-``k`` erosion: ``dilate4x4(rank_erode4x4(m, k))``, after the
+    4x4 closing when ``close_first`` (``close_open``). ``k = 16`` equals ``open4x4`` /
+    ``close_open``."""
+    from evcollide.golden.morphology import close4x4, dilate4x4
+    m = np.asarray(m, dtype=bool)
+    if close_first:
+        m = close4x4(m)
+    return dilate4x4(rank_erode4x4(m, k))
+
+
+@dataclass(frozen=True)
+class MotionModes:
+    """Per-window choice between the main (still) profile and ``moving``.
+
+    A window starting at ``t`` is *moving* iff the camera-frame rate averaged over
+    ``[t - lookback_us, t)`` (the first window: its first ``lookback_us``) is at least
+    ``switch_rad_s``. ``rank``: erosion rank of the moving mode (16 = the 4x4 erosion of
+    ``moving.morphology``; below 16 the rank erosion of :func:`rank_open4x4`, with the closing
+    first when ``moving.morphology`` is ``close_open``)."""
+
+    moving: AlgorithmParams
+    switch_rad_s: float = 0.04
+    rank: int = 16
+    lookback_us: int = 10_000
+
+    def __post_init__(self):
+        if not (math.isfinite(float(self.switch_rad_s)) and float(self.switch_rad_s) >= 0):
+            raise ValueError(f"switch_rad_s must be >= 0, not {self.switch_rad_s!r}")
+        if isinstance(self.rank, bool) or int(self.rank) != self.rank \
+                or not 1 <= int(self.rank) <= 16:
+            raise ValueError(f"rank must be an integer in 1..16, not {self.rank!r}")
+        if int(self.lookback_us) <= 0:
+            raise ValueError(f"lookback_us must be positive, not {self.lookback_us!r}")
+
+    def quantum_us(self, still: AlgorithmParams) -> int:
+        """The window grid: the gcd of both window lengths."""
+        return math.gcd(int(still.window_us), int(self.moving.window_us))
+
+    def is_moving(self, omega_fn: Callable[[int, int], np.ndarray], t_us: int,
+                  t_origin_us: int) -> bool:
+        lo = int(t_us) - int(self.lookback_us)
+        if lo < t_origin_us:
+            lo = int(t_origin_us)
+        w = np.asarray(omega_fn(lo, lo + int(self.lookback_us)), dtype=np.float64)
+        return float(np.linalg.norm(w)) >= float(self.switch_rad_s)
+
+
+def iter_mode_windows(fine: Iterable[Window], still: AlgorithmParams, modes: MotionModes,
+                      omega_fn: Callable[[int, int], np.ndarray]
+                      ) -> Iterator[tuple[Window, bool]]:
+    """Windows of the two modes from the quantum windows ``fine`` (``iter_windows`` with
+    ``modes.quantum_us(still)``): ``(window, moving)``, numbered from 0; each window's mode is
+    decided at its start by :meth:`MotionModes.is_moving`. The last window keeps its nominal
+    length even when the recording ends inside it."""
+    q = modes.quantum_us(still)
+    buf: list[Window] = []
+    need = 0
+    moving = False
+    index = 0
+    t_origin = None
+    for fw in fine:
+        if t_origin is None:
+            t_origin = fw.t_start_us
+        if not buf:
+            moving = modes.is_moving(omega_fn, fw.t_start_us, t_origin)
+            need = (modes.moving if moving else still).window_us // q
+        buf.append(fw)
+        if len(buf) < need:
+            continue
+        ev = np.concatenate([b.events for b in buf]) if len(buf) > 1 else buf[0].events
+        yield Window(index, buf[0].t_start_us, buf[0].t_start_us + need * q, ev), moving
+        buf = []
+        index += 1
+    if buf:
+        ev = np.concatenate([b.events for b in buf])
+        yield Window(index, buf[0].t_start_us, buf[0].t_start_us + need * q, ev), moving
+
+
+def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, warp: str =
+              "pinhole", cluster_method: str = "fast", chunks=None, event_filter=None):
+    """Run ``rec`` with the float engine, each window in its mode (see the module
+    docstring); yields ``WindowOutput`` with detections and ``extra["mode"]`` (``still`` or
+    ``moving``) and ``extra["params"]`` (the window's AlgorithmParams). ``omega``: an
+    :class:`~evcollide.host.pipeline.OmegaSource` (its ``camera_omega`` gives both the
+    window's warp rate and the causal mode decision)."""
+    from evcollide.host.cluster import cluster_mask
+    from evcollide.host.engines import FloatEngine
+    from evcollide.host.pipeline import frame_checked
+    from evcollide.host.windows import WindowStats, iter_windows
+    if still.binning != 1 or modes.moving.binning != 1:
+        raise ValueError("run_modes: binning must be 1 in both modes")
+    stats = WindowStats()
+    src = chunks if chunks is not None else rec.chunks()
+    src = frame_checked(src, camera.width, camera.height, rec.where)
+    q = modes.quantum_us(still)
+    fine = iter_windows(src, q, source=str(rec.path), origin_kind=rec.origin_kind,
+                        stats=stats)
+    rank = int(modes.rank)
+    moving_run = modes.moving if rank == 16 else modes.moving.replace(morphology="none")
+    engines = {False: FloatEngine(still, camera, warp), True: FloatEngine(moving_run, camera,
+                                                                         warp)}
+    t_origin = None
+    for win, moving in iter_mode_windows(fine, still, modes, omega.camera_omega):
+        if t_origin is None:
+            t_origin = stats.t_origin_us
+        if event_filter is not None:
+            win = Window(win.index, win.t_start_us, win.t_end_us, event_filter(win.events))
+        params = modes.moving if moving else still
+        om = omega.camera_omega(win.t_start_us, win.t_end_us)
+        seed = omega.seed_omega(win.t_start_us, win.t_end_us) if warp == "seed" else None
+        out = engines[moving].process(win, om, t_origin_us=t_origin, omega_seed=seed)
+        if moving and rank < 16:
+            out.mask = rank_open4x4(out.score_mask, rank,
+                                    close_first=modes.moving.morphology == "close_open")
+        out.detections = cluster_mask(out.mask, eps=params.eps, min_samples=params.min_samples,
+                                      min_extent=params.min_extent, method=cluster_method)
+        out.omega = om
+        out.extra["mode"] = "moving" if moving else "still"
+        out.extra["params"] = params
+        yield out

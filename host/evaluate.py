@@ -62,6 +62,17 @@ def add_future_options(p: argparse.ArgumentParser) -> None:
                    help="adaptive window: shortest window and length quantum (W/4)")
     g.add_argument("--window-max-ms", type=float, default=None,
                    help="adaptive window: longest window (5 W)")
+    g.add_argument("--motion-profile", default=None, metavar="NAME",
+                   help="ego-motion modes (hardware-request prototype, float engine, "
+                        "presets): windows starting while the camera rotates use this "
+                        "profile (e.g. rotating, or rotating_open with --motion-rank 12), the "
+                        "others the main profile")
+    g.add_argument("--motion-switch", type=float, default=0.04, metavar="RAD_S",
+                   help="ego-motion modes: rate (rad/s, IMU mean over the 10 ms before a "
+                        "window) from which a window is rotating (0.04)")
+    g.add_argument("--motion-rank", type=int, default=16, metavar="K",
+                   help="ego-motion modes: the rotating windows' erosion keeps a pixel when "
+                        "K of its 16 are set (16: today's 4x4 erosion)")
 
 
 def future_config(args, camera, params) -> dict:
@@ -150,6 +161,7 @@ class Run:
     presets: dict = field(default_factory=dict)
     recordings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    modes: object = None            # host.adaptive.MotionModes of --motion-profile, or None
 
     @property
     def label(self) -> str:
@@ -175,6 +187,7 @@ def _runs(args) -> list[Run]:
             raise InputError.option("--warp", f"must be one of {', '.join(ALL_WARPS)} (or a "
                                     f"comma-separated list), not {w!r}")
     profiles = _split(args.profile or "default")
+    modes = _motion_modes(args)
     runs = []
     for name in profiles:
         ns = argparse.Namespace(**vars(args))
@@ -186,8 +199,36 @@ def _runs(args) -> list[Run]:
                 raise InputError.option("--eps", f"must be a positive number, not {args.eps}")
             params = params.replace(eps=float(args.eps))
         for w in warps:
-            runs.append(Run(name, params, w))
+            label = name if modes is None else f"{name}+{args.motion_profile}"
+            runs.append(Run(label, params, w, modes=modes))
     return runs
+
+
+def _motion_modes(args):
+    """The :class:`~evcollide.host.adaptive.MotionModes` of ``--motion-profile``, or None."""
+    name = getattr(args, "motion_profile", None)
+    if name is None:
+        return None
+    from evcollide.golden.params import PROFILES
+    from evcollide.host.adaptive import MotionModes
+    if name not in PROFILES:
+        raise InputError.option("--motion-profile", f"must be one of {', '.join(PROFILES)}, "
+                                f"not {name!r}")
+    if args.engine != "float":
+        raise InputError.option("--motion-profile", "needs --engine float (a prototype of "
+                                "hardware that does not exist yet)")
+    if getattr(args, "adaptive_window", None) is not None:
+        raise InputError.option("--motion-profile", "cannot be combined with "
+                                "--adaptive-window")
+    sw, rank = args.motion_switch, args.motion_rank
+    if not (math.isfinite(sw) and sw >= 0):
+        raise InputError.option("--motion-switch", f"must be a rate >= 0 rad/s, not {sw}")
+    if not 1 <= rank <= 16:
+        raise InputError.option("--motion-rank", f"must be in 1..16, not {rank}")
+    moving = PROFILES[name]
+    if args.eps is not None:
+        moving = moving.replace(eps=float(args.eps))
+    return MotionModes(moving, float(sw), int(rank))
 
 
 def merge_truth(fine: list, t_origin_us: int, quantum_us: int, t_start_us: int,
@@ -245,8 +286,34 @@ def truth_frame(warp: str) -> str:
     return "image" if warp == "none" else "warped"
 
 
+def _modes_tally(rec, chunks, run: Run, args, bar=None):
+    """Score the ego-motion modes prototype: each window against the truth of its own span
+    (frame of its own warp reference)."""
+    from evcollide.host.adaptive import run_modes
+    from evcollide.host.metrics import Tally, score_window, split_truth
+    from evcollide.host.pipeline import OmegaSource
+    cam = rec.camera()
+    omega = OmegaSource(cam, imu=rec.imu(), window_us=run.modes.quantum_us(run.params))
+    filt = future_config(args, cam, run.params)["event_filter"]
+    frame = truth_frame(run.warp)
+    tally = Tally()
+    for out in run_modes(rec, cam, omega, run.params, run.modes, run.warp, args.cluster,
+                         chunks=iter(chunks), event_filter=filt):
+        p = out.extra.pop("params")
+        length = out.t_end_us - out.t_start_us
+        ref = p.warp_origin_us if frame == "warped" else 0
+        boxes = rec.ground_truth(length, out.t_start_us, frame, ref)
+        req, ign = split_truth(boxes[0] if boxes else [], p.min_extent)
+        tally.add(score_window(req, out.detections, ign, args.iou, mask=out.mask), out.index)
+        if bar is not None:
+            bar.update(1)
+    return tally
+
+
 def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
     from evcollide.host.pipeline import OmegaSource
+    if run.modes is not None:
+        return _modes_tally(rec, chunks, run, args, bar)
     cam = rec.camera()
     params = run.params
     omega = OmegaSource(cam, imu=rec.imu(), window_us=params.window_us)
@@ -360,6 +427,11 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
     for path in args.recording or ():
         truths: dict = {}
         for r in runs:
+            if r.modes is not None:
+                note = ("--motion-profile applies to the presets only: recordings run the main "
+                        "profile")
+                if note not in r.notes:
+                    r.notes.append(note)
             rec, cam, omega, warp, note = _recording_setup(path, r, args)
             if note and note not in r.notes:
                 r.notes.append(note)
@@ -468,7 +540,10 @@ def _clean(v):
 
 
 def _run_doc(r: Run) -> dict:
-    return {"profile": r.profile, "warp": r.warp, "params": asdict(r.params),
+    modes = None if r.modes is None else {
+        "moving": asdict(r.modes.moving), "switch_rad_s": r.modes.switch_rad_s,
+        "rank": r.modes.rank, "lookback_us": r.modes.lookback_us}
+    return {"profile": r.profile, "warp": r.warp, "params": asdict(r.params), "modes": modes,
             "overall": r.overall().summary() if r.presets else None,
             "presets": {n: t.summary() for n, t in r.presets.items()},
             "recordings": {p: dict(t.summary(), warp=w) for p, (w, t) in r.recordings.items()},

@@ -224,3 +224,68 @@ def test_evaluate_threshold_cap_option_and_extra_preset(tmp_path):
 def test_truth_frame_follows_the_warp():
     from evcollide.host.evaluate import truth_frame
     assert [truth_frame(w) for w in ("pinhole", "seed", "none")] == ["warped", "warped", "image"]
+
+
+def test_rank_erosion_is_the_4x4_erosion_at_16_and_keeps_thin_bands_below():
+    import cv2
+    from evcollide.golden.morphology import close4x4, open4x4
+    from evcollide.host.adaptive import rank_erode4x4, rank_open4x4
+    rng = np.random.default_rng(5)
+    m = rng.random((40, 50)) < 0.7
+    ref = cv2.erode(m.astype(np.uint8), np.ones((4, 4), np.uint8)).astype(bool)
+    assert np.array_equal(rank_erode4x4(m, 16), ref), "k = 16 differs from OpenCV's erosion"
+    assert np.array_equal(rank_open4x4(m, 16), open4x4(m)), "k = 16 open differs"
+    assert np.array_equal(rank_open4x4(m, 16, close_first=True), open4x4(close4x4(m)))
+    # a 3 px band: the 4x4 erosion removes it, 12 of 16 keeps it
+    band = np.zeros((20, 30), dtype=bool)
+    band[8:11, 5:25] = True
+    assert not open4x4(band).any(), "the 4x4 opening should remove a 3 px band"
+    kept = rank_open4x4(band, 12)
+    assert kept[8:11, 8:22].all(), f"rank 12 lost the band: {np.argwhere(~kept[8:11, 8:22])}"
+    # scattered pixels at 25 % density do not survive rank 12
+    sparse = rng.random((60, 60)) < 0.25
+    assert rank_open4x4(sparse, 12)[4:-4, 4:-4].sum() == 0, "rank 12 kept scattered pixels"
+    # hand count at one pixel: window rows 0..3, cols 0..3 of a corner-padded mask
+    one = np.zeros((6, 6), dtype=bool)
+    one[0:4, 0:3] = True                      # 12 set in the window of (2, 2)
+    assert rank_erode4x4(one, 12)[2, 2] and not rank_erode4x4(one, 13)[2, 2]
+    with pytest.raises(ValueError):
+        rank_erode4x4(one, 0)
+
+
+def test_mode_windows_follow_the_rate_before_each_window():
+    from evcollide.golden.params import profile
+    from evcollide.host.adaptive import MotionModes, iter_mode_windows
+    still, moving = profile("default"), profile("rotating")
+    modes = MotionModes(moving, switch_rad_s=0.5)
+    assert modes.quantum_us(still) == 10_000
+    fine = [Window(k, k * 10_000, (k + 1) * 10_000, make_events([], [], [], []))
+            for k in range(20)]
+
+    def omega(t0, t1):                       # rotating from 80 ms on
+        return np.array([0.0, 1.0 if t0 >= 80_000 else 0.0, 0.0])
+
+    got = [(w.t_start_us, w.t_end_us, mv) for w, mv in iter_mode_windows(fine, still, modes,
+                                                                         omega)]
+    # 0-50 still; 50-100 still (its lookback 40-50 is still); then rotating 20 ms windows:
+    # the one at 100 looks back at 90-100 (rotating)
+    assert got[:2] == [(0, 50_000, False), (50_000, 100_000, False)], got
+    assert got[2:] == [(100_000, 120_000, True), (120_000, 140_000, True),
+                       (140_000, 160_000, True), (160_000, 180_000, True),
+                       (180_000, 200_000, True)], got
+    with pytest.raises(ValueError):
+        MotionModes(moving, rank=17)
+
+
+def test_motion_profile_option(tmp_path):
+    doc = _run(tmp_path, "--preset", "dynamic_object_1", "--seed", "3", "--duration", "0.1",
+               "--motion-profile", "rotating_open", "--motion-rank", "12")
+    run = doc["runs"][0]
+    assert run["profile"] == "default+rotating_open", run["profile"]
+    assert run["modes"]["rank"] == 12 and run["modes"]["moving"]["window_us"] == 20_000, run
+    p = doc["presets"]["dynamic_object_1"]
+    # a still camera: every window is in the still mode, i.e. the default's 50 ms windows
+    assert p["windows"] == 2 and p["detection_area"] == 1.0, p
+    rc = main(["evaluate", "--preset", "static", "--duration", "0.1", "--quiet",
+               "--motion-profile", "nope"])
+    assert rc == 2
