@@ -70,6 +70,9 @@ def add_future_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--motion-switch", type=float, default=0.04, metavar="RAD_S",
                    help="ego-motion modes: rate (rad/s, IMU mean over the 10 ms before a "
                         "window) from which a window is rotating (0.04)")
+    g.add_argument("--motion-set", action="append", default=None, metavar="FIELD=VALUE",
+                   help="ego-motion modes: override a field of the rotating profile, e.g. "
+                        "window_us=15000 or threshold_cap=0.2 (repeatable)")
     g.add_argument("--motion-rank", type=int, default=16, metavar="K",
                    help="ego-motion modes: the rotating windows' erosion keeps a pixel when "
                         "K of its 16 are set (16: today's 4x4 erosion)")
@@ -228,7 +231,39 @@ def _motion_modes(args):
     moving = PROFILES[name]
     if args.eps is not None:
         moving = moving.replace(eps=float(args.eps))
+    moving = _profile_overrides(moving, getattr(args, "motion_set", None) or (), "--motion-set")
     return MotionModes(moving, float(sw), int(rank))
+
+
+def _profile_overrides(params, items, option: str):
+    """``params`` with ``FIELD=VALUE`` overrides (AlgorithmParams fields; ``none`` for an
+    optional number), checked by AlgorithmParams itself."""
+    from dataclasses import fields as dc_fields
+    kinds = {f.name: f for f in dc_fields(params)}
+    changes = {}
+    for item in items:
+        key, sep, text = str(item).partition("=")
+        key, text = key.strip(), text.strip()
+        if not sep or key not in kinds or not text:
+            raise InputError.option(option, f"expected FIELD=VALUE with FIELD one of "
+                                    f"{', '.join(kinds)}, not {item!r}")
+        current = getattr(params, key)
+        try:
+            if text.lower() == "none" and key in ("threshold_cap", "gate_rad_s"):
+                value = None
+            elif isinstance(current, str):
+                value = text
+            elif isinstance(current, int) and not isinstance(current, bool):
+                value = int(text)
+            else:
+                value = float(text)
+        except ValueError:
+            raise InputError.option(option, f"{key}: cannot read {text!r}") from None
+        changes[key] = value
+    try:
+        return params.replace(**changes)
+    except ValueError as e:
+        raise InputError.option(option, str(e)) from None
 
 
 def merge_truth(fine: list, t_origin_us: int, quantum_us: int, t_start_us: int,

@@ -289,3 +289,14 @@ def test_motion_profile_option(tmp_path):
     rc = main(["evaluate", "--preset", "static", "--duration", "0.1", "--quiet",
                "--motion-profile", "nope"])
     assert rc == 2
+    doc = _run(tmp_path, "--preset", "static", "--duration", "0.04", "--motion-profile",
+               "rotating_open", "--motion-switch", "0", "--motion-set", "window_us=10000",
+               "--motion-set", "threshold_cap=none")
+    modes = doc["runs"][0]["modes"]
+    assert modes["moving"]["window_us"] == 10_000 and modes["moving"]["threshold_cap"] is None
+    # switch 0: every window is rotating, i.e. 10 ms long
+    assert doc["presets"]["static"]["windows"] == 4, doc["presets"]["static"]
+    for bad in ("colour=1", "window_us=fast", "count_min=0"):
+        rc = main(["evaluate", "--preset", "static", "--duration", "0.04", "--quiet",
+                   "--motion-profile", "rotating_open", "--motion-set", bad])
+        assert rc == 2, f"--motion-set {bad} returned {rc}"
