@@ -50,7 +50,7 @@ from amaranth.hdl import Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import PipelineConfig
+from evcollide.golden.config import COEFF_NAMES, PipelineConfig
 from evcollide.golden.model import WarpUnit as GoldenWarp
 
 from .checks import reject
@@ -76,6 +76,68 @@ def _const_mul(v, c: int):
     return -acc if c < 0 else acc
 
 
+#: Widest signed operand of an ECP5 MULT18X18D, and where a wider operand is cut.
+_DSP = 18
+_CUT = 17
+
+
+def _single_term(weights) -> tuple[int, int, int] | None:
+    """``(i, mult, shift)`` when a stage point's weights have one non-zero term
+    ``w_i = mult * 2**shift`` with ``mult`` in (1, 3) (RK2's, RK4's and RK3's first point);
+    else None (a weighted sum needs its own stage)."""
+    nz = [(i, w) for i, w in enumerate(weights) if w]
+    if len(nz) != 1 or nz[0][1] <= 0:
+        return None
+    i, w = nz[0]
+    sh = (w & -w).bit_length() - 1
+    mult = w >> sh
+    return (i, mult, sh) if mult in (1, 3) else None
+
+
+def _plan(config: PipelineConfig) -> dict:
+    """The datapath's shape for ``config``: per product stage whether an operand exceeds a DSP
+    (``v{j}a``: the field's coefficient products of evaluation j, ``v{j}c``: its ``g`` products,
+    ``p{j}``: stage point j's ``dt`` products, ``out``: the output's), per stage point whether
+    its clamp can act (``clamp{j}``: then it gets its own stage), and the ``latency`` (register
+    stages from the input transfer to the output FIFO write). Widths as the elaboration makes
+    them (``config.warp_bounds()``, the coefficient formats, the warp time)."""
+    gw = GoldenWarp(config)
+    bounds = config.warp_bounds()
+    bounds_nc = config.warp_bounds(clamp=False)
+    lx, ly = gw.limit
+    wdt, wsigned = config.warp_dt_bits
+    dt_eff = wdt + (0 if wsigned else 1)
+    coef = {n: config.warp.format(n).width for n in COEFF_NAMES}
+    plan: dict = {"dt_mults": sorted({t[1] for t in map(_single_term, gw.points)
+                                      if t is not None and t[1] != 1})}
+    dt_ops = {1: dt_eff}
+    dt_ops.update({mm: dt_eff + mm.bit_length() for mm in plan["dt_mults"]})
+    n_points = len(gw.points)
+    stages = 1                                   # input register
+    for j in range(1, n_points + 2):
+        xw = bounds["X0" if j == 1 else f"X{j}"][0]
+        yw = bounds["Y0" if j == 1 else f"Y{j}"][0]
+        plan[f"v{j}a"] = max(xw, yw, coef["p"], coef["q"], coef["b"], coef["d"]) > _DSP
+        plan[f"v{j}c"] = max(bounds[f"g{j}"][0], xw, yw) > _DSP
+        stages += 4 + plan[f"v{j}a"] + plan[f"v{j}c"]
+        if j <= n_points:
+            k = j + 1
+            single = _single_term(gw.points[j - 1])
+            if single is None:
+                ops = (dt_eff, bounds[f"kx{k}"][0], bounds[f"ky{k}"][0])
+            else:
+                i_k, mult, sh = single
+                ops = (dt_ops[mult], bounds[f"vx{i_k + 1}"][0] + sh,
+                       bounds[f"vy{i_k + 1}"][0] + sh)
+            plan[f"p{k}"] = max(ops) > _DSP
+            plan[f"clamp{k}"] = bounds_nc[f"X{k}"][1] > lx or bounds_nc[f"Y{k}"][1] > ly
+            stages += 2 + (single is None) + plan[f"p{k}"] + plan[f"clamp{k}"]
+    plan["out"] = max(dt_eff, bounds["kx_out"][0], bounds["ky_out"][0]) > _DSP
+    stages += 4 + plan["out"]
+    plan["latency"] = stages
+    return plan
+
+
 class WarpUnit(wiring.Component):
     """The fixed-point warp (see the module docstring).
 
@@ -91,9 +153,8 @@ class WarpUnit(wiring.Component):
                                          f"not {config!r}"))
         self._config = config
         self._lay = layouts(config, t_bits)
-        g = GoldenWarp(config)
-        order_stages = 1 + 4 + len(g.points) * 8 + 5
-        self._latency = order_stages
+        self._plan = _plan(config)
+        self._latency = self._plan["latency"]
         lay = self._lay
         super().__init__({
             "i_stream": In(stream.Signature(lay.clock_item)),
@@ -149,6 +210,40 @@ class WarpUnit(wiring.Component):
         def coef(st, name):
             return Mux(st["sel"], bufs[1][name], bufs[0][name])
 
+        def coef_fields(st):
+            """The item's window's coefficients, selected by its buffer and registered one
+            stage before their multiplies (no select logic in front of a DSP input)."""
+            return {f"c_{n}": (coef(st, n), bufs[0][n].shape()) for n in COEFF_NAMES}
+
+        def eff(v):
+            """Width of ``v`` as a signed multiplier operand."""
+            sh = v.shape()
+            return sh.width + (0 if sh.signed else 1)
+
+        def mul_stage(st, prods, drop=(), split=True):
+            """One register stage of products ``{name: (a, b, shape)}``. Where ``split`` and an
+            operand is wider than a DSP's 18 bits, the wider operand ``w`` is cut at bit 17
+            and the two partial products ``o * w[:17]`` and ``o * w[17:]`` are registered,
+            then added (``(hi << 17) + lo``, exact) in one more stage: every stage holds
+            either DSPs or one adder, never a DSP followed by the wide carry chain that
+            joins a product Yosys splits itself."""
+            parts, merges = {}, {}
+            for name, (a, b, shape) in prods.items():
+                if not split or (eff(a) <= _DSP and eff(b) <= _DSP):
+                    parts[name] = (a * b, shape)
+                    continue
+                w, o = (a, b) if eff(a) >= eff(b) else (b, a)
+                hi = w[_CUT:].as_signed() if w.shape().signed else w[_CUT:]
+                parts[f"{name}_lo"] = (o * w[:_CUT], signed(len(o) + _CUT + 2))
+                parts[f"{name}_hi"] = (o * hi, signed(len(o) + len(w) - _CUT + 2))
+                merges[name] = shape
+            st = stage(st, parts, drop=drop)
+            if merges:
+                st = stage(st, {n: ((st[f"{n}_hi"] << _CUT) + st[f"{n}_lo"], sh)
+                                for n, sh in merges.items()},
+                           drop=tuple(f"{n}_{h}" for n in merges for h in ("lo", "hi")))
+            return st
+
         # ---- pipeline helpers ---------------------------------------------------------------
         n_stage = [0]
 
@@ -172,6 +267,8 @@ class WarpUnit(wiring.Component):
 
         # ---- input and stage 0 ------------------------------------------------------------
         wdt_bits, wdt_signed = cfg.warp_dt_bits
+        wdt_eff = wdt_bits + (0 if wdt_signed else 1)
+        plan0 = self._plan
 
         def warp_time(dt):
             if not cfg.warp_origin_us:
@@ -222,12 +319,16 @@ class WarpUnit(wiring.Component):
             "y": (ev.y, unsigned(lay.y_bits)),
             # The warp's time: dt from the window start, less the reference's offset.
             "dt": warp_time(ev.dt),
+            **{f"dt{mm}": (_const_mul(warp_time(ev.dt)[0], mm), signed(wdt_eff + mm.bit_length()))
+               for mm in plan0["dt_mults"]},
             "tau": (ev.tau, unsigned(lay.tau_bits)),
             # Signed constants make the differences signed (unsigned - unsigned would wrap).
             "X0": ((ev.x << fp) - Const(cfg.cx_fx, signed(len(ev.x) + fp + 1)), bits("X0")),
             "Y0": ((ev.y << fp) - Const(cfg.cy_fx, signed(len(ev.y) + fp + 1)), bits("Y0")),
+            **coef_fields(s0),
         })
         st["PX"], st["PY"] = st["X0"], st["Y0"]
+        plan = self._plan
 
         # ---- velocity evaluation ------------------------------------------------------------
         sg = fpq + fp - fg
@@ -237,14 +338,15 @@ class WarpUnit(wiring.Component):
 
         def velocity(st, j):
             X, Y = st["PX"], st["PY"]
-            st = stage(st, {
-                "gq": (X * coef(st, "q"), signed(len(X) + len(coef(st, "q")))),
-                "gp": (Y * coef(st, "p"), signed(len(Y) + len(coef(st, "p")))),
-                "yb": (Y * coef(st, "b"), signed(len(Y) + len(coef(st, "b")))),
-                "xd": (X * coef(st, "d"), signed(len(X) + len(coef(st, "d")))),
-            })
-            a_al = coef(st, "a") << (fsx - wf.a.frac_bits)
-            c_al = coef(st, "c") << (fsy - wf.c.frac_bits)
+            cq, cp, cb, cd = st["c_q"], st["c_p"], st["c_b"], st["c_d"]
+            st = mul_stage(st, {
+                "gq": (X, cq, signed(len(X) + len(cq))),
+                "gp": (Y, cp, signed(len(Y) + len(cp))),
+                "yb": (Y, cb, signed(len(Y) + len(cb))),
+                "xd": (X, cd, signed(len(X) + len(cd))),
+            }, split=plan[f"v{j}a"])
+            a_al = st["c_a"] << (fsx - wf.a.frac_bits)
+            c_al = st["c_c"] << (fsy - wf.c.frac_bits)
             st = stage(st, {
                 "gs": ((st["gq"] << (fpq - wf.q.frac_bits)) + (st["gp"] << (fpq - wf.p.frac_bits))
                        + hg, bits(f"gsum{j}", 1)),
@@ -255,10 +357,10 @@ class WarpUnit(wiring.Component):
             }, drop=("gq", "gp", "yb", "xd"))
             g = Signal(bits(f"g{j}"), name=f"g{j}")
             m.d.comb += g.eq(st["gs"] >> sg)
-            st = stage(st, {
-                "gx": (g * st["PX"], signed(len(g) + len(st["PX"]))),
-                "gy": (g * st["PY"], signed(len(g) + len(st["PY"]))),
-            }, drop=("gs",))
+            st = mul_stage(st, {
+                "gx": (g, st["PX"], signed(len(g) + len(st["PX"]))),
+                "gy": (g, st["PY"], signed(len(g) + len(st["PY"]))),
+            }, drop=("gs",) + tuple(f"c_{n}" for n in COEFF_NAMES), split=plan[f"v{j}c"])
             st = stage(st, {
                 f"vx{j}": ((st["tx"] + (st["gx"] << kgx)) >> svx, bits(f"vx{j}")),
                 f"vy{j}": ((st["ty"] + (st["gy"] << kgy)) >> svy, bits(f"vy{j}")),
@@ -277,29 +379,43 @@ class WarpUnit(wiring.Component):
             j = jj + 2
             s = fv - fp + e
             h = (1 << (s - 1)) if s > 0 else 0
-            st = stage(st, {
-                "kx": (combine(wts, st, "x"), bits(f"kx{j}")),
-                "ky": (combine(wts, st, "y"), bits(f"ky{j}")),
-            })
-            st = stage(st, {
-                "mx": (st["dt"] * st["kx"], bits(f"mx{j}")),
-                "my": (st["dt"] * st["ky"], bits(f"my{j}")),
-            }, drop=("kx", "ky"))
-            st = stage(st, {
-                "ux": (st["X0"] - ((st["mx"] + h) >> s), bits(f"X{j}", 0, bounds_nc)),
-                "uy": (st["Y0"] - ((st["my"] + h) >> s), bits(f"Y{j}", 0, bounds_nc)),
-            }, drop=("mx", "my"))
-            ux, uy = st["ux"], st["uy"]
-            # The clamp is built only where the golden bounds say it can act (for the default
-            # formats they prove it inactive: the same integers either way).
-            if bounds_nc[f"X{j}"][1] > lx:
-                ux = Mux(ux > lx, lx, Mux(ux < -lx, -lx, ux))
-            if bounds_nc[f"Y{j}"][1] > ly:
-                uy = Mux(uy > ly, ly, Mux(uy < -ly, -ly, uy))
+            single = _single_term(wts)
+            if single is None:
+                st = stage(st, {
+                    "kx": (combine(wts, st, "x"), bits(f"kx{j}")),
+                    "ky": (combine(wts, st, "y"), bits(f"ky{j}")),
+                })
+                tdt, kx, ky = st["dt"], st["kx"], st["ky"]
+            else:
+                # w_i k_i with w_i = mult * 2**shift: dt * mult is an input field, the shift is
+                # wiring, so no stage forms the weighted sum.
+                i_k, mult, sh = single
+                tdt = st["dt"] if mult == 1 else st[f"dt{mult}"]
+                kx, ky = st[f"vx{i_k + 1}"] << sh, st[f"vy{i_k + 1}"] << sh
+            st = mul_stage(st, {
+                "mx": (tdt, kx, bits(f"mx{j}")),
+                "my": (tdt, ky, bits(f"my{j}")),
+            }, drop=("kx", "ky"), split=plan[f"p{j}"])
+            ux = st["X0"] - ((st["mx"] + h) >> s)
+            uy = st["Y0"] - ((st["my"] + h) >> s)
+            if plan[f"clamp{j}"]:
+                st = stage(st, {
+                    "ux": (ux, bits(f"X{j}", 0, bounds_nc)),
+                    "uy": (uy, bits(f"Y{j}", 0, bounds_nc)),
+                }, drop=("mx", "my"))
+                ux, uy = st["ux"], st["uy"]
+                # The clamp is built only where the golden bounds say it can act (for the
+                # default formats they prove it inactive: the same integers either way), and
+                # only then does it get a stage of its own.
+                if bounds_nc[f"X{j}"][1] > lx:
+                    ux = Mux(ux > lx, lx, Mux(ux < -lx, -lx, ux))
+                if bounds_nc[f"Y{j}"][1] > ly:
+                    uy = Mux(uy > ly, ly, Mux(uy < -ly, -ly, uy))
             st = stage(st, {
                 "PX": (ux, bits(f"X{j}")),
                 "PY": (uy, bits(f"Y{j}")),
-            }, drop=("ux", "uy"))
+                **coef_fields(st),
+            }, drop=("ux", "uy", "mx", "my"))
             st = velocity(st, j)
 
         # ---- output: x' = rshift_round((x << Fv) - dt * sum f_i k_i, Fv) ------------------
@@ -309,10 +425,10 @@ class WarpUnit(wiring.Component):
             "kx": (combine(gw.final, st, "x"), bits("kx_out")),
             "ky": (combine(gw.final, st, "y"), bits("ky_out")),
         }, drop=kdrop + ("X0", "Y0"))
-        st = stage(st, {
-            "mx": (st["dt"] * st["kx"], bits("mx_out")),
-            "my": (st["dt"] * st["ky"], bits("my_out")),
-        }, drop=("kx", "ky", "dt"))
+        st = mul_stage(st, {
+            "mx": (st["dt"], st["kx"], bits("mx_out")),
+            "my": (st["dt"], st["ky"], bits("my_out")),
+        }, drop=("kx", "ky", "dt"), split=plan["out"])
         hv = (1 << (fv - 1)) if fv > 0 else 0
         st = stage(st, {
             "xw": (((st["x"] << fv) - st["mx"] + hv) >> fv, bits("x_out")),
@@ -322,14 +438,13 @@ class WarpUnit(wiring.Component):
         bs = cfg.binning_shift
         cb = max(1, (cfg.acc_width - 1).bit_length())
         rb = max(1, (cfg.acc_height - 1).bit_length())
+        # Frame test and address in one stage: the address is a constant multiply (shifts and
+        # adds) of the binned row plus the column, a short adder beside the compares.
         st = stage(st, {
             "inside": ((xw >= 0) & (xw < gw.w_cover) & (yw >= 0) & (yw < gw.h_cover), 1),
-            "xb": (xw[bs:bs + cb], unsigned(cb)),
-            "yb": (yw[bs:bs + rb], unsigned(rb)),
+            "addr": (_const_mul(yw[bs:bs + rb], cfg.acc_width) + xw[bs:bs + cb],
+                     unsigned(lay.addr_bits)),
         }, drop=("xw", "yw"))
-        st = stage(st, {
-            "addr": (st["yb"] * cfg.acc_width + st["xb"], unsigned(lay.addr_bits)),
-        }, drop=("xb", "yb"))
         assert n_stage[0] == self._latency, (n_stage[0], self._latency)
 
         # ---- exit: output FIFO, side FIFO for closes, out-of-frame count -------------------

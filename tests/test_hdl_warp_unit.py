@@ -10,7 +10,7 @@ from evcollide.golden.types import Camera
 from evcollide.host.coeffs import quantise_coeffs
 from evcollide.hdl.layouts import ItemKind, layouts
 from evcollide.hdl.testbench import Pacing, run_simulation, stream_collect, stream_send
-from evcollide.hdl.warp_unit import WarpUnit
+from evcollide.hdl.warp_unit import WarpUnit, _plan
 
 
 def make_config(width=16, height=12, binning=1, order=3, window_us=10_000):
@@ -183,7 +183,12 @@ def test_throughput_one_event_per_clock():
     span = cyc[first_close + 1:-1]
     assert len(span) == 300 and (np.diff(span) == 1).all(), \
         f"gaps up to {np.diff(span).max()} clocks in the second window"
-    assert dut.latency == 26
+    # 1 + 3 * 4 + (2 + 3) + 4 = 22 stages (the first stage point needs no weighted-sum stage:
+    # dt * 3 is an input field), plus the second stage point's clamp and the merges of the
+    # dt products wider than a DSP (hdl.warp_unit._plan).
+    plan = _plan(cfg)
+    assert dut.latency == plan["latency"] == 22 + plan["clamp3"] + sum(
+        plan[k] for k in ("p2", "p3", "out")), plan
 
 
 @pytest.mark.parametrize("order", [2, 3, 4])
