@@ -71,10 +71,19 @@ _DP16KD_MODE = {1024: (18, 4), 2048: (9, 3), 4096: (4, 2), 8192: (2, 1), 16384: 
 
 
 def _dp16kd(m, name, depth, bits, rd_addr, wr_addr, wr_data, wr_en, rd_q):
-    """One DP16KD block: port A writes, port B reads with ``REGMODE_B = "OUTREG"``, so
-    ``rd_q`` is the data of the address presented two clocks earlier (the synchronous read
-    and the block's own output register: the same timing as a ``Memory`` read port followed
-    by one register, without the 5.8 ns clock-to-output of the unregistered mode)."""
+    """One memory block of ``depth`` x ``bits`` as DP16KD primitives side by side (one unless
+    ``bits`` exceeds the mode's width): port A writes, port B reads with ``REGMODE_B =
+    "OUTREG"``, so ``rd_q`` is the data of the address presented two clocks earlier (the
+    synchronous read and the block's own output register: the same timing as a ``Memory``
+    read port followed by one register, without the 5.8 ns clock-to-output of the
+    unregistered mode)."""
+    width = _DP16KD_MODE[max(1024, depth)][0]
+    if bits > width:
+        for n, lo in enumerate(range(0, bits, width)):
+            hi = min(bits, lo + width)
+            _dp16kd(m, f"{name}_{n}", depth, hi - lo, rd_addr, wr_addr, wr_data[lo:hi], wr_en,
+                    rd_q[lo:hi])
+        return
     width, shift = _DP16KD_MODE[max(1024, depth)]
     wa = Signal(14 - shift, name=f"{name}_wa")
     ra = Signal(14 - shift, name=f"{name}_ra")
@@ -146,11 +155,9 @@ class Bank(wiring.Component):
                 placed.append((d, min(b, left)))
                 left -= min(b, left)
         self._lanes = tuple(placed)
-        if primitive == "dp16kd" and any(d > 16384 or b > _DP16KD_MODE[max(1024, d)][0]
-                                         for d, b in placed):
-            raise reject(self, ValueError(f"Bank lanes must fit one DP16KD each (depth <= "
-                                          f"16384, bits <= 16384 // depth, 18 at most), not "
-                                          f"{lanes!r}"))
+        if primitive == "dp16kd" and any(d > 16384 for d, _ in placed):
+            raise reject(self, ValueError(f"Bank lanes of DP16KD blocks must be at most 16384 "
+                                          f"deep, not {lanes!r}"))
         self._poison = bool(poison_collisions)
         addr_bits = max(1, (pixels - 1).bit_length())
         super().__init__({

@@ -187,7 +187,8 @@ class DP16KDModel(Elaboratable):
         return m
 
 
-@pytest.mark.parametrize("lanes", [((1024, 18), (4096, 4), (16384, 1)), ((32, 18), (64, 18))])
+@pytest.mark.parametrize("lanes", [((1024, 18), (4096, 4), (16384, 1)), ((32, 18), (64, 18)),
+                                   None])
 def test_dp16kd_banks_equal_golden(monkeypatch, lanes):
     # The board's banks (DP16KD instances, hdl/bank.py) with a behavioural model of the
     # primitive: same results and timing as the portable Memory banks.
@@ -210,7 +211,12 @@ def test_dp16kd_instances():
     widths = sorted({i.parameters["DATA_WIDTH_B"] for i in insts})
     assert widths == [1, 4, 18], f"widths {widths}"
     assert all(i.parameters["REGMODE_B"] == "OUTREG" for i in insts), "REGMODE_B not OUTREG"
-    with pytest.raises(ValueError, match="must fit one DP16KD each"):
-        Bank(100, 23, ((512, 36),), primitive="dp16kd")
+    with pytest.raises(ValueError, match="DP16KD blocks must be at most 16384 deep"):
+        Bank(100, 23, ((32768, 1), (1024, 22)), primitive="dp16kd")
+    # a lane wider than its mode: DP16KD side by side (512 x 36: two x18 blocks)
+    wide = Bank(512, 23, ((512, 36),), primitive="dp16kd")
+    frag = Fragment.get(wide, None)
+    n = sum(getattr(sub, "type", None) == "DP16KD" for sub, _, _ in frag.subfragments)
+    assert n == 2, f"{n} DP16KD for a 512 x 23 lane"
     with pytest.raises(ValueError, match="primitive must be one of memory, dp16kd"):
         Bank(100, 20, ((64, 20),), primitive="lutram")
