@@ -599,7 +599,7 @@ def _sweeps(runs: list[Run], args, seeds, out_dir: Path, show_bar: bool) -> dict
     if args.sweep_preset not in PRESETS:
         raise InputError.option("--sweep-preset", f"unknown preset {args.sweep_preset!r}")
     base = runs[0]
-    sweep_runs = [Run(base.profile, base.params, w) for w in ALL_WARPS]
+    sweep_runs = [Run(base.profile, base.params, w, modes=base.modes) for w in ALL_WARPS]
     spec = (("rotation", "rotation_dps", ROTATION_SWEEP_DPS, "peak rotation rate [deg/s]"),
             ("noise", "noise_hz", NOISE_SWEEP_HZ, "noise rate [Hz per pixel]"))
     doc = {"preset": args.sweep_preset, "profile": base.profile,
