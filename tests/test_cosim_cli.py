@@ -68,6 +68,20 @@ def test_cosim_exit_1_when_a_window_differs(recording, monkeypatch, capsys):
 FILTERS = ("--activity-us", "1500", "--polarity", "1")
 
 
+def test_cosim_board_geometry(recording, tmp_path, capsys):
+    """--geometry board: the exact `evcollide verilog` banks (two 512-deep blocks here),
+    identical to golden as the default sim geometry is."""
+    out = tmp_path / "board.json"
+    rc = main(["cosim", str(recording), *SMALL_CLI_OPTIONS, *GYRO, "--geometry", "board",
+               "--no-pace", "--json", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    doc = json.loads(out.read_text())
+    assert doc["geometry"] == "board" and doc["identical"] is True, (doc["geometry"],
+                                                                      doc["identical"])
+    assert "board bank geometry" in text, text
+
+
 def test_cosim_filters_as_detect(recording, tmp_path, capsys):
     """detect's host-side filters in cosim: the same events removed per window as detect
     removes, every window identical, the same detections as detect --engine golden. The
