@@ -692,7 +692,11 @@ def run_evaluate(args) -> int:
              if names else ""))
     if names:
         for r in runs:
-            print(f"\nprofile {r.profile}, warp {r.warp}, window {r.params.window_us / 1000:g} ms")
+            modes = "" if r.modes is None else (
+                f" (from {r.modes.switch_rad_s:g} rad/s: {r.modes.moving.window_us / 1000:g} ms"
+                f", erosion rank {r.modes.rank})")
+            print(f"\nprofile {r.profile}, warp {r.warp}, window {r.params.window_us / 1000:g} ms"
+                  + modes)
             print(_preset_table(r))
         if len(runs) > 1:
             print("\nside by side")

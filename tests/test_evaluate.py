@@ -296,6 +296,11 @@ def test_motion_profile_option(tmp_path):
     assert modes["moving"]["window_us"] == 10_000 and modes["moving"]["threshold_cap"] is None
     # switch 0: every window is rotating, i.e. 10 ms long
     assert doc["presets"]["static"]["windows"] == 4, doc["presets"]["static"]
+    # a rotating preset: every window rotating, 20 ms long, scored in the warp's frame
+    doc = _run(tmp_path, "--preset", "dynamic_1", "--seed", "3", "--duration", "0.06",
+               "--motion-profile", "rotating_open", "--motion-rank", "12")
+    d1 = doc["presets"]["dynamic_1"]
+    assert d1["windows"] == 3 and d1["windows_with_objects"] == 3, d1
     for bad in ("colour=1", "window_us=fast", "count_min=0"):
         rc = main(["evaluate", "--preset", "static", "--duration", "0.04", "--quiet",
                    "--motion-profile", "rotating_open", "--motion-set", bad])
