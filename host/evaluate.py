@@ -34,8 +34,8 @@ import numpy as np
 from evcollide.host.errors import InputError
 
 __all__ = ["configure_parser", "run_evaluate", "add_future_options", "future_config",
-           "merge_truth", "truth_frame", "Run", "DEFAULT_SEED", "ROTATION_SWEEP_DPS",
-           "NOISE_SWEEP_HZ"]
+           "merge_truth", "truth_frame", "end_boxes", "Run", "DEFAULT_SEED",
+           "ROTATION_SWEEP_DPS", "NOISE_SWEEP_HZ"]
 
 #: The preset seed of ``evaluate`` unless ``--seed`` is given (the tests never use it).
 DEFAULT_SEED = 1000
@@ -165,15 +165,16 @@ class Run:
     recordings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     modes: object = None            # host.adaptive.MotionModes of --motion-profile, or None
+    presets_end: dict = field(default_factory=dict)   # P / R against the position at the end
 
     @property
     def label(self) -> str:
         return f"{self.profile}/{self.warp}"
 
-    def overall(self):
+    def overall(self, end: bool = False):
         from evcollide.host.metrics import Tally
         t = Tally()
-        for v in self.presets.values():
+        for v in (self.presets_end if end else self.presets).values():
             t.merge(v)
         return t
 
@@ -297,8 +298,26 @@ def _bar(total, enabled: bool, desc: str):
                 disable=None)
 
 
-def _score_run(rec, cam, omega, run: Run, args, truth_of, chunks=None, bar=None):
-    """Run the pipeline once and score every window; ``truth_of(out)`` gives its boxes."""
+def end_boxes(boxes, ends, min_extent: int = 5) -> list:
+    """The position-now truth aligned with ``split_truth(boxes)``'s required boxes: per
+    required object its box at the window's end (``ends``, from ``ground_truth(...,
+    extent="end")``), or its union box when it is out of view at the end."""
+    from evcollide.host.metrics import as_box
+    at_end = {b.object_id: b for b in ends}
+    out = []
+    for b in boxes:
+        box = as_box(b)
+        if b.moving and box[2] - box[0] > min_extent and box[3] - box[1] > min_extent:
+            out.append(at_end.get(b.object_id, b))
+    return out
+
+
+def _score_run(rec, cam, omega, run: Run, args, truth_of, chunks=None, bar=None,
+               end_of=None):
+    """Run the pipeline once and score every window; ``truth_of(out)`` gives its boxes,
+    ``end_of(out)`` (optional) the boxes at the window's end. Returns ``(tally, tally_end)``:
+    ``tally_end`` (None without ``end_of``) has the same detection area and each-object
+    figures, with P / R / F1 / centre error against the position at the window's end."""
     from evcollide.host.metrics import Tally, score_window, split_truth
     from evcollide.host.pipeline import RunConfig, run as run_pipeline
     params = run.params
@@ -306,13 +325,19 @@ def _score_run(rec, cam, omega, run: Run, args, truth_of, chunks=None, bar=None)
                     cluster_method=args.cluster, max_windows=getattr(args, "max_windows", None),
                     **future_config(args, cam, params))
     tally = Tally()
+    tally_end = Tally() if end_of is not None else None
     for out in run_pipeline(rec, cam, omega, cfg, chunks=chunks):
-        req, ign = split_truth(truth_of(out), params.min_extent)
+        boxes = truth_of(out)
+        req, ign = split_truth(boxes, params.min_extent)
         tally.add(score_window(req, out.detections, ign, args.iou, mask=out.mask,
                                scale=params.binning), out.index)
+        if tally_end is not None:
+            ends = end_boxes(boxes, end_of(out), params.min_extent)
+            tally_end.add(score_window(req, out.detections, ign, args.iou, mask=out.mask,
+                                       scale=params.binning, iou_truth=ends), out.index)
         if bar is not None:
             bar.update(1)
-    return tally
+    return tally, tally_end
 
 
 def truth_frame(warp: str) -> str:
@@ -331,18 +356,23 @@ def _modes_tally(rec, chunks, run: Run, args, bar=None):
     omega = OmegaSource(cam, imu=rec.imu(), window_us=run.modes.quantum_us(run.params))
     filt = future_config(args, cam, run.params)["event_filter"]
     frame = truth_frame(run.warp)
-    tally = Tally()
+    tally, tally_end = Tally(), Tally()
     for out in run_modes(rec, cam, omega, run.params, run.modes, run.warp, args.cluster,
                          chunks=iter(chunks), event_filter=filt):
         p = out.extra.pop("params")
         length = out.t_end_us - out.t_start_us
         ref = p.warp_origin_us if frame == "warped" else 0
         boxes = rec.ground_truth(length, out.t_start_us, frame, ref)
-        req, ign = split_truth(boxes[0] if boxes else [], p.min_extent)
+        boxes = boxes[0] if boxes else []
+        ends = rec.ground_truth(length, out.t_start_us, frame, ref, extent="end")
+        ends = end_boxes(boxes, ends[0] if ends else [], p.min_extent)
+        req, ign = split_truth(boxes, p.min_extent)
         tally.add(score_window(req, out.detections, ign, args.iou, mask=out.mask), out.index)
+        tally_end.add(score_window(req, out.detections, ign, args.iou, mask=out.mask,
+                                   iou_truth=ends), out.index)
         if bar is not None:
             bar.update(1)
-    return tally
+    return tally, tally_end
 
 
 def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
@@ -363,9 +393,18 @@ def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
     if (step, frame, ref) not in fine_truth:
         fine_truth[step, frame, ref] = rec.ground_truth(step, frame=frame, reference_us=ref)
     truth = fine_truth[step, frame, ref]
+    end_of = None
     if adaptive is None:
+        if (step, frame, ref, "end") not in fine_truth:
+            fine_truth[step, frame, ref, "end"] = rec.ground_truth(
+                step, frame=frame, reference_us=ref, extent="end")
+        at_end = fine_truth[step, frame, ref, "end"]
+
         def truth_of(out):
             return truth[out.index] if out.index < len(truth) else []
+
+        def end_of(out):
+            return at_end[out.index] if out.index < len(at_end) else []
     else:
         # An object is required in an adaptive window when it moves in the fixed window of
         # the profile that holds the window's start: the demand does not shrink with the
@@ -387,7 +426,8 @@ def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
             else:
                 boxes = merge_truth(truth, t0, step, out.t_start_us, out.t_end_us)
             return [replace(b, moving=b.object_id in moving) for b in boxes]
-    return _score_run(rec, cam, omega, run, args, truth_of, chunks=iter(chunks), bar=bar)
+    return _score_run(rec, cam, omega, run, args, truth_of, chunks=iter(chunks), bar=bar,
+                      end_of=end_of)
 
 
 def _preset_names(args) -> list[str]:
@@ -426,11 +466,16 @@ def _evaluate_presets(runs, names, seeds, args, show_bar: bool) -> None:
                 chunks = list(rec.chunks())
                 fine: dict = {}
                 for r in runs:
-                    t = _scene_tally(rec, chunks, r, args, fine, bar)
+                    t, t_end = _scene_tally(rec, chunks, r, args, fine, bar)
                     if name in r.presets:
                         r.presets[name].merge(t)
                     else:
                         r.presets[name] = t
+                    if t_end is not None:
+                        if name in r.presets_end:
+                            r.presets_end[name].merge(t_end)
+                        else:
+                            r.presets_end[name] = t_end
     finally:
         if bar is not None:
             bar.close()
@@ -491,7 +536,7 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
             bar = _bar(None, show_bar, Path(path).name)
             run_w = Run(r.profile, params, warp)
             try:
-                t = _score_run(rec, cam, omega, run_w, args,
+                t, _ = _score_run(rec, cam, omega, run_w, args,
                                lambda o: truth[o.index] if o.index < len(truth) else [],
                                bar=bar)
             finally:
@@ -511,19 +556,29 @@ def _num(v: float, fmt: str = "5.2f") -> str:
 
 
 def _preset_table(run: Run) -> str:
+    """Table 5.1's shape plus P / R / F1 / centre error at IoU 0.5 against the union box and,
+    when measured, P / R / F1 against the position at the window's end ("at end")."""
+    end = bool(run.presets_end)
     head = (f"{'Sequence':18s} {'Windows':>7s}  {'Detection area [%]':>18s}  "
             f"{'Each object [%]':>15s}  {'Precision':>9s} {'Recall':>6s} {'F1':>5s} "
-            f"{'Centre [px]':>11s}")
+            f"{'Centre [px]':>11s}" + (f"  {'P at end':>8s} {'R at end':>8s} "
+                                        f"{'F1 at end':>9s}" if end else ""))
     lines = [head, "-" * len(head)]
-    rows = list(run.presets.items()) + [("Total", run.overall())]
-    for name, t in rows:
+    rows = [(n, t, run.presets_end.get(n)) for n, t in run.presets.items()]
+    rows.append(("Total", run.overall(), run.overall(end=True) if end else None))
+    for name, t, t_end in rows:
         s = t.summary()
         if name == "Total":
             lines.append("-" * len(head))
-        lines.append(f"{name:18s} {s['windows']:7d}  {_pct(s['detection_area']):>18s}  "
-                     f"{_pct(s['each_object']):>15s}  {_num(s['precision']):>9s} "
-                     f"{_num(s['recall']):>6s} {_num(s['f1']):>5s} "
-                     f"{_num(s['centre_error_px'], '5.1f'):>11s}")
+        line = (f"{name:18s} {s['windows']:7d}  {_pct(s['detection_area']):>18s}  "
+                f"{_pct(s['each_object']):>15s}  {_num(s['precision']):>9s} "
+                f"{_num(s['recall']):>6s} {_num(s['f1']):>5s} "
+                f"{_num(s['centre_error_px'], '5.1f'):>11s}")
+        if end and t_end is not None:
+            e = t_end.summary()
+            line += (f"  {_num(e['precision']):>8s} {_num(e['recall']):>8s} "
+                     f"{_num(e['f1']):>9s}")
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -574,11 +629,21 @@ def _clean(v):
     return v
 
 
+def _iou_keys(summary: dict) -> dict:
+    return {k: summary[k] for k in ("precision", "recall", "f1", "centre_error_px", "tp", "fp",
+                                    "fn")}
+
+
 def _run_doc(r: Run) -> dict:
     modes = None if r.modes is None else {
         "moving": asdict(r.modes.moving), "switch_rad_s": r.modes.switch_rad_s,
         "rank": r.modes.rank, "lookback_us": r.modes.lookback_us}
+    end = {"overall": r.overall(end=True).summary() if r.presets_end else None,
+           "presets": {n: _iou_keys(t.summary()) for n, t in r.presets_end.items()}}
+    if end["overall"] is not None:
+        end["overall"] = _iou_keys(end["overall"])
     return {"profile": r.profile, "warp": r.warp, "params": asdict(r.params), "modes": modes,
+            "position_at_end": end,
             "overall": r.overall().summary() if r.presets else None,
             "presets": {n: t.summary() for n, t in r.presets.items()},
             "recordings": {p: dict(t.summary(), warp=w) for p, (w, t) in r.recordings.items()},
@@ -619,7 +684,7 @@ def _sweeps(runs: list[Run], args, seeds, out_dir: Path, show_bar: bool) -> dict
                     chunks = list(rec.chunks())
                     fine: dict = {}
                     for r in sweep_runs:
-                        tallies[r.warp].merge(_scene_tally(rec, chunks, r, sub, fine))
+                        tallies[r.warp].merge(_scene_tally(rec, chunks, r, sub, fine)[0])
                     if bar is not None:
                         bar.update(1)
                 for w in ALL_WARPS:

@@ -211,10 +211,16 @@ def coverage(det: BoxT, boxes: Sequence[BoxT], margin: int = 2, mask: np.ndarray
 
 def score_window(required: Sequence, detections: Sequence, ignore: Sequence = (),
                  iou_threshold: float = 0.5, cover: float = 0.5, margin: int = 2,
-                 mask: np.ndarray | None = None, scale: int = 1) -> WindowScore:
+                 mask: np.ndarray | None = None, scale: int = 1,
+                 iou_truth: Sequence | None = None) -> WindowScore:
     """Score one window: ``required`` and ``ignore`` ground-truth boxes, ``detections``
     (Detection objects or boxes), optionally the window's ``mask`` (bin ``scale``) that the
-    detections were clustered from. See the module docstring for every definition."""
+    detections were clustered from. See the module docstring for every definition.
+
+    ``iou_truth``: optional boxes of the same required objects, in the same order, used
+    instead of ``required`` for the IoU matching only (precision, recall, centre error), e.g.
+    each object's position at the window's end; detection area, each object and the false
+    alarms always use ``required`` and ``ignore``."""
     if not 0.0 < float(iou_threshold) <= 1.0:
         raise ValueError(f"iou_threshold must be in (0, 1], not {iou_threshold!r}")
     if not 0.0 < float(cover) <= 1.0:
@@ -234,10 +240,16 @@ def score_window(required: Sequence, detections: Sequence, ignore: Sequence = ()
     area_ok = missed == 0 and len(df) == 0
     each_ok = area_ok and len(dg) == len(req) and _perfect_matching(ov_req[:, dg])
     counted = np.concatenate([dg, df]).astype(np.int64)
-    pairs = _iou_match(req, [det[j] for j in counted], iou_threshold)
+    truth = req
+    if iou_truth is not None:
+        truth = [as_box(b) for b in iou_truth]
+        if len(truth) != len(req):
+            raise ValueError(f"iou_truth must hold one box per required box ({len(req)}), "
+                             f"not {len(truth)}")
+    pairs = _iou_match(truth, [det[j] for j in counted], iou_threshold)
     errs = []
     for i, j in pairs:
-        (r0, c0), (r1, c1) = box_centre(req[i]), box_centre(det[counted[j]])
+        (r0, c0), (r1, c1) = box_centre(truth[i]), box_centre(det[counted[j]])
         errs.append(math.hypot(r0 - r1, c0 - c1))
     tp = len(pairs)
     return WindowScore(objects=len(req), detections=len(det), false_alarms=len(df),

@@ -919,7 +919,8 @@ class SyntheticRecording(Recording):
     # ---- ground truth -------------------------------------------------------------------------
 
     def ground_truth(self, window_us: int, t_origin_us: int | None = None,
-                     frame: str = "image", reference_us: int = 0) -> list[list[Box]]:
+                     frame: str = "image", reference_us: int = 0,
+                     extent: str = "window") -> list[list[Box]]:
         """Per window ``k`` (``t_origin + k W <= t < t_origin + (k + 1) W``, until the end of the
         scene), one :class:`Box` per object whose image overlaps the frame at some time in the
         window (sampled every 100 us and at the window's last microsecond, never after the
@@ -932,11 +933,19 @@ class SyntheticRecording(Recording):
         published; ``W // 2``: the centre), where a rotation-compensated detector puts its mask
         (every event is warped to ``t_ref``): the object's positions over the window mapped
         through ``R(t_ref)^T R(t)``, so only its own motion against the world spreads the box.
-        For a camera that does not rotate both frames are the same."""
+        For a camera that does not rotate both frames are the same.
+
+        ``extent``: ``"window"`` (default) boxes the union over the window; ``"end"`` boxes only
+        the object's position at the window's last sample (its last microsecond, or the scene's
+        end), in the same frame: where the object *is* when the window closes (an object seen
+        earlier in the window but out of view at its end gets no box); ``moving`` is still the
+        window's displacement."""
         if isinstance(window_us, bool) or int(window_us) != window_us or window_us <= 0:
             raise InputError.option("window_us", f"must be a positive integer, not {window_us!r}")
         if frame not in ("image", "warped"):
             raise InputError.option("frame", f"must be 'image' or 'warped', not {frame!r}")
+        if extent not in ("window", "end"):
+            raise InputError.option("extent", f"must be 'window' or 'end', not {extent!r}")
         if isinstance(reference_us, bool) or int(reference_us) != reference_us \
                 or not 0 <= reference_us <= window_us:
             raise InputError.option("reference_us", f"must be an integer in [0, window_us], "
@@ -972,6 +981,8 @@ class SyntheticRecording(Recording):
                 row_hi = np.ceil(y + obj.hh - 0.5).reshape(shape)
                 vis = (ok.reshape(shape) & (col_hi >= 0) & (col_lo <= c.width - 1)
                        & (row_hi >= 0) & (row_lo <= c.height - 1))
+                if extent == "end":
+                    vis = vis & (np.arange(shape[1]) == shape[1] - 1)[None, :]
                 big = np.float64(1e18)
                 cmin = np.where(vis, col_lo, big).min(axis=1)
                 cmax = np.where(vis, col_hi, -big).max(axis=1)

@@ -305,3 +305,19 @@ def test_motion_profile_option(tmp_path):
         rc = main(["evaluate", "--preset", "static", "--duration", "0.04", "--quiet",
                    "--motion-profile", "rotating_open", "--motion-set", bad])
         assert rc == 2, f"--motion-set {bad} returned {rc}"
+
+
+def test_position_at_end_figures_beside_the_union_ones(tmp_path, capsys):
+    doc = _run(tmp_path, "--preset", "dynamic_object_1", "--seed", "3", "--duration", "0.1",
+               "--warp-reference", "start")
+    run = doc["runs"][0]
+    assert run["params"]["warp_reference"] == "start", run["params"]
+    end = run["position_at_end"]
+    assert set(end["presets"]) == {"dynamic_object_1"}, end
+    e = end["presets"]["dynamic_object_1"]
+    for k in ("precision", "recall", "f1"):
+        assert 0.0 <= e[k] <= 1.0, f"position_at_end.{k} = {e[k]}"
+    # the same windows and objects: as many true and missed objects in total
+    p = doc["presets"]["dynamic_object_1"]
+    assert e["tp"] + e["fn"] == p["tp"] + p["fn"] == p["objects"], (e, p)
+    assert "P at end" in capsys.readouterr().out

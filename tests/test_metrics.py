@@ -145,3 +145,23 @@ def test_bad_boxes_raise():
         score_window([(5, 5, 4, 9)], [])
     with pytest.raises(ValueError, match="iou_threshold"):
         score_window([], [], iou_threshold=0.0)
+
+
+def test_iou_truth_changes_only_the_iou_matching():
+    """A trail box 40 px long whose object sits at its right end when the window closes: a
+    detection of the arrival band (19 columns) has IoU just below 0.5 with the trail and 0.95
+    with the position at the end; detection area and each object do not change."""
+    trail = (10, 10, 29, 49)                      # 20 rows x 40 columns: the union box
+    at_end = (10, 30, 29, 49)                     # the object when the window closes
+    d = [det(10, 31, 29, 49)]                     # the arrival band, 19 columns
+    s = score_window([trail], d)
+    check(s, detection_area=True, each_object=True, tp=0, fp=1, fn=1)
+    assert iou(trail, d[0].bbox) < 0.5, iou(trail, d[0].bbox)
+    s_end = score_window([trail], d, iou_truth=[at_end])
+    check(s_end, detection_area=True, each_object=True, tp=1, fp=0, fn=0)
+    assert s_end.centre_errors == (pytest.approx(1.0),), s_end.centre_errors
+    # a detection of the trail's start matches neither the end position nor (here) the trail
+    s_old = score_window([trail], [det(10, 10, 29, 28)], iou_truth=[at_end])
+    check(s_old, detection_area=True, tp=0, fp=1, fn=1)
+    with pytest.raises(ValueError):
+        score_window([trail], d, iou_truth=[])

@@ -324,6 +324,25 @@ def test_ground_truth_start_frame_follows_the_compensated_object():
                               "not 20000")
 
 
+def test_ground_truth_end_extent_is_the_last_position():
+    obj = ObjectSpec(size_px=(20, 20), start_px=(50, 60), velocity_pxps=(100, 0))
+    rec = SyntheticRecording(small(objects=(obj,), duration_s=0.1))
+    union = rec.ground_truth(10_000, t_origin_us=0)
+    end = rec.ground_truth(10_000, t_origin_us=0, extent="end")
+    # window 0: the centre moves from x = 50 to 51.0 (at 9,999 us); one sample covers
+    # floor(x - 10 + 0.5) .. ceil(x + 10 - 0.5)
+    assert union[0] == [Box(50, 40, 70, 61, 0, True)], union[0]
+    assert end[0] == [Box(50, 41, 70, 61, 0, True)], end[0]
+    for k, (u, e) in enumerate(zip(union, end)):
+        assert len(u) == len(e) == 1, f"window {k}: {u}, {e}"
+        assert u[0].col_min < e[0].col_min and e[0].col_max == u[0].col_max, f"window {k}"
+        assert 19 <= e[0].col_max - e[0].col_min <= 20, f"window {k}: end box {e[0]}"
+        assert e[0].moving, f"window {k}: moving is the window's displacement"
+    with pytest.raises(InputError) as err:
+        rec.ground_truth(10_000, extent="last")
+    assert str(err.value) == "option extent: must be 'window' or 'end', not 'last'"
+
+
 def test_ground_truth_hidden_and_static_objects():
     gone = ObjectSpec(start_px=(-100, 45), velocity_pxps=(0, 0))
     still = ObjectSpec(start_px=(60, 45), velocity_pxps=(0, 0))
