@@ -1,12 +1,32 @@
 """``evcollide demo``: the built-in synthetic scene through the pipeline, detections against
-the scene's ground truth, and the four-phase pictures of every window."""
+the scene's ground truth, and the four-phase pictures of every window.
+
+The scene (:func:`hover_scene`) is the regime the ``default`` profile is built for: a hovering
+UAV (the camera turns by less than a degree a second, gyro with noise and bias) over a textured
+background with sensor noise and hot pixels, a textured ball thrown across the view and a dark
+box bouncing off the bottom border. (Fast rotation is the other regime: ``evcollide evaluate
+--preset dynamic_1 --profile default,rotating`` shows what each profile finds there.)"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-__all__ = ["run_demo", "boxes_overlap"]
+__all__ = ["run_demo", "boxes_overlap", "hover_scene"]
+
+
+def hover_scene(seed: int = 0):
+    """The demo scene: 0.6 s of a hovering camera (peak 0.4 / 0.6 / 0.3 deg/s about x / y / z)
+    with a 26 px textured ball at (260, 40) px/s and a 28 x 22 px dark box at (-90, 150) px/s
+    that bounces off the frame, on the 240 x 180 DAVIS-like camera of host.synth."""
+    from evcollide.host.synth import ObjectSpec, SceneConfig, SyntheticRecording
+    return SyntheticRecording(SceneConfig(
+        name="demo", seed=int(seed), duration_s=0.6, omega_amp_dps=(0.4, 0.6, 0.3),
+        omega_freq_hz=(1.3, 1.7, 0.9), omega_phase_rad=(0.0, 0.5, 1.0),
+        objects=(ObjectSpec("disc", (26, 26), (30, 60), (260, 40), log_intensity=1.0,
+                            texture_contrast=0.5, depth_m=2.0),
+                 ObjectSpec("rect", (28, 22), (170, 120), (-90, 150), log_intensity=-1.0,
+                            texture_contrast=0.3, bounce="frame", depth_m=3.0))))
 
 
 def boxes_overlap(a, b) -> bool:
@@ -19,13 +39,12 @@ def run_demo(args) -> int:
     from evcollide.host.errors import InputError
     from evcollide.host.pipeline import OmegaSource, RunConfig, run
     from evcollide.host.plot import plot_window
-    from evcollide.host.scenarios import demo_scene
 
     try:
         params = profile(args.profile)
     except ValueError as e:
         raise InputError.option("--profile", str(e))
-    rec = demo_scene(seed=args.seed)
+    rec = hover_scene(seed=args.seed)
     cam = rec.camera()
     omega = OmegaSource(cam, imu=rec.imu(), window_us=params.window_us)
     truth = rec.ground_truth(params.window_us)

@@ -1,5 +1,5 @@
 """Four-phase pictures of a window, after figure 5.1 of the dissertation: the events as they
-came, the warped count image, the thresholded pixels, and the opened mask with the boxes."""
+came, the warped count image, the thresholded pixels, and the mask after the 4x4 morphology with the boxes."""
 
 from __future__ import annotations
 
@@ -35,7 +35,9 @@ def plot_window(path: Path, out, raw_events, camera, params, truth=None) -> None
     axes[2].imshow(out.score_mask, cmap="gray", interpolation="nearest")
     axes[2].set_title(f"3. thresholded ({int(np.count_nonzero(out.score_mask))} px)")
     axes[3].imshow(out.mask, cmap="gray", interpolation="nearest")
-    axes[3].set_title(f"4. opened, {len(out.detections)} obstacle(s)")
+    morph = {"open": "4x4 opening", "close_open": "4x4 closing + opening",
+             "none": "no morphology"}.get(getattr(params, "morphology", "open"), "morphology")
+    axes[3].set_title(f"4. {morph}, {len(out.detections)} obstacle(s)")
     b = params.binning if params is not None else 1
     for det in out.detections:
         r0, c0, r1, c1 = det.bbox
