@@ -13,8 +13,9 @@ is rebuilt from scratch).
 
 Speed (clocks per CPU second, ``evcollide bench``): a Verilator model evaluates every memory
 block's read port, output registers and write enable on every clock, so with the board's
-blocks the speed falls with the frame (1.2 M at 240 x 180, 57 blocks a bank, about 0.3 M at
-600 x 476, 489 blocks a bank); with the ``sim`` geometry it is about 2 M at every frame.
+blocks the speed falls with the frame (about 1 M at 240 x 180, 57 blocks a bank, 0.2 M at
+600 x 476, 489 blocks a bank); with the ``sim`` geometry it is 1.2 to 2.5 M at every preset
+frame up to 640 x 480 (docs/cosim.md, "Where the time goes").
 
 :class:`FastSim` runs one harness process and speaks its stdin/stdout protocol (described at
 the top of ``harness.cpp``): queue input items (each with the earliest clock it may be offered,

@@ -32,8 +32,8 @@
   latency, write latency, the clocks a cell is written and read) does not depend on the block
   structure; only the block decode and the lane multiplexer differ. A Verilator model
   evaluates every block's read port, output registers and write enable on every clock, so the
-  board geometry costs about 5 ns per block per clock (3.3 us a clock at 600 x 476) and the
-  ``sim`` one a constant.
+  board geometry costs about 5 ns per block per clock (4.7 us a clock at 600 x 476) and the
+  ``sim`` one nearly nothing.
 * :func:`strip_zero_memory_init`: Amaranth writes an ``initial`` block assigning every word of
   every memory, zeros included (285,600 lines per bank at 600 x 476); the fast build removes
   the all-zero ones and has Verilator set every uninitialised variable to zero
