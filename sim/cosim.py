@@ -382,10 +382,12 @@ def run_cosim(args) -> int:
                                          origin_kind=rec.origin_kind, stats=stats)):
         if args.max_windows is not None and n >= args.max_windows:
             break
+        removed = 0
         if filt is not None:  # as detect does: windows cut from the raw stream, then filtered
             kept = filt(win.events)
-            filtered.append(int(win.events.shape[0]) - int(kept.shape[0]))
+            removed = int(win.events.shape[0]) - int(kept.shape[0])
             win = Window(win.index, win.t_start_us, win.t_end_us, kept)
+        filtered.append(removed)
         windows.append(win)
         coeffs.append(window_coeffs(config, params, cam,
                                     omega.camera_omega(win.t_start_us, win.t_end_us),
