@@ -41,7 +41,8 @@ __all__ = [
 
 #: The six per-window warp coefficients, in register order.
 COEFF_NAMES = ("a", "b", "c", "d", "p", "q")
-#: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3).
+#: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3), 4 the
+#: classic fourth order (RK4).
 WARP_ORDERS = (1, 2, 3, 4)
 #: Presets: name -> (sensor width, sensor height, binning).
 PRESETS: dict[str, tuple[int, int, int]] = {
@@ -195,7 +196,7 @@ class WarpFormat:
         """The host divides the velocity field by this before quantising: 6 for RK3 and RK4 (so
         that Kutta's weights 1/2, 1, 2, 1/6, 4/6 become the integers 3, 6, 12, 1, 4, and the
         classic RK4's 1/2, 1/2, 1, 1/6, 2/6 the integers 3, 3, 6, 1, 2), else 1."""
-        return 6 if self.order >= 3 else 1
+        return _divisor(self.order)
 
     @property
     def pq_frac(self) -> int:
@@ -239,7 +240,7 @@ class WarpFormat:
         f_min, f_max = (float(v) for v in f_range)
         if not 0 < f_min <= f_max:
             raise ValueError(f"f_range must be 0 < f_min <= f_max, not {f_range!r}")
-        div = 6 if order >= 3 else 1
+        div = _divisor(order)
         dt_max = max(int(window_us) - 1, 1)
         big = float(max(width, height))
         w_us = max_rate * 1e-6 / div          # rad per us, scaled
@@ -522,8 +523,7 @@ class PipelineConfig:
     @property
     def warp_dt_max(self) -> int:
         """The largest ``|dt - warp_origin_us|``: the span the warp formats are designed for."""
-        lo, hi = self.warp_dt_range
-        return max(-lo, hi)
+        return _warp_span(self.window_us, self.warp_origin_us) - 1
 
     @property
     def warp_dt_bits(self) -> tuple[int, bool]:
@@ -531,7 +531,7 @@ class PipelineConfig:
         the window start, else signed (two's complement, sign included)."""
         if self.warp_origin_us == 0:
             return self.dt_bits, False
-        return max(self.warp_origin_us, self.warp_dt_max).bit_length() + 1, True
+        return self.warp_dt_max.bit_length() + 1, True
 
     @property
     def tau_max(self) -> int:
@@ -800,6 +800,11 @@ def default_warp_order(span_us: int) -> int:
     centre, RK3 gives 96.7 % at HD and 99.05 % at davis346, RK4 >= 99.88 %:
     docs/fixed-point.md, 'Warp reference')."""
     return 3 if int(span_us) <= RK3_SPAN_US else 4
+
+
+def _divisor(order: int) -> int:
+    """:attr:`WarpFormat.divisor` of an integration order."""
+    return 6 if order >= 3 else 1
 
 
 def _warp_span(window_us: int, origin_us: int) -> int:

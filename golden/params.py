@@ -51,8 +51,9 @@ class AlgorithmParams:
       in pixels of the full-resolution frame.
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
-      halves the longest rotation an event is warped over, which makes the hardware's one RK3
-      step accurate at long windows and fast rotation and drops fewer events at the borders
+      halves the longest rotation an event is warped over, which keeps the hardware's one
+      integration step accurate at long windows and fast rotation (RK4 beyond a 10 ms span)
+      and drops fewer events at the borders
       (docs/fixed-point.md, 'Warp reference'); the mask is then in the camera's view at the
       window's middle.
     """
@@ -120,8 +121,9 @@ PROFILES: dict[str, AlgorithmParams] = {
     # nothing kept, from 0.04 rad/s = 2.3 deg/s), because no setting of these levers separates
     # the presets' slow objects from a compensated rotating background; 4x4 closing then
     # opening; DBSCAN eps 20 px (the published 50 px merges objects on a 240 x 180 frame);
-    # events warped to the window's centre (one RK3 step stays exact to the pixel at 10 rad/s
-    # over 50 ms: docs/fixed-point.md, 'Warp reference').
+    # events warped to the window's centre (halves the longest warp; with RK4 for the 25 ms
+    # span the warp stays exact to the pixel at 10 rad/s: docs/fixed-point.md, 'Warp
+    # reference').
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="close_open", eps=20.0, warp_reference="centre"),
     # docs/evaluation.md, "Two regimes": the best single profile found for a ROTATING camera

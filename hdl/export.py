@@ -45,7 +45,8 @@ from evcollide.golden.config import PRESETS, PipelineConfig
 from .checks import reject
 from .pipeline import EventPipeline
 
-__all__ = ["resolve_config", "port_map", "export_verilog"]
+__all__ = ["resolve_config", "port_map", "component_ports", "write_component",
+           "export_verilog"]
 
 
 def resolve_config(config_or_preset) -> PipelineConfig:
@@ -78,13 +79,18 @@ def _fields(shape, base: int = 0, prefix: str = "") -> list[tuple[str, int, int]
 
 def port_map(pipeline, **pipeline_args) -> list[dict]:
     """Every port of ``pipeline`` (an :class:`EventPipeline`, or a config / preset name with
-    ``pipeline_args`` to build one): ``name``, ``dir`` (``in``/``out``), ``width`` and, for
-    struct payloads, ``fields`` as ``(path, lsb, width)``; plus ``clk`` and ``rst``."""
+    ``pipeline_args`` to build one), as :func:`component_ports` lists them."""
     if not isinstance(pipeline, EventPipeline):
         pipeline = EventPipeline(resolve_config(pipeline), **pipeline_args)
         reject(pipeline, None)  # only its signature is read: never elaborated, on purpose
+    return component_ports(pipeline)
+
+
+def component_ports(component) -> list[dict]:
+    """Every port of a ``wiring.Component``: ``name``, ``dir`` (``in``/``out``), ``width`` and,
+    for struct payloads, ``fields`` as ``(path, lsb, width)``; plus ``clk`` and ``rst``."""
     out = []
-    for path, member, value in pipeline.signature.flatten(pipeline):
+    for path, member, value in component.signature.flatten(component):
         if isinstance(value, Const):
             continue  # a constant member (an always-ready stream's ready) is not a port
         shape = member.shape
@@ -111,6 +117,24 @@ def _builtin_yosys():
             os.environ.pop("AMARANTH_USE_YOSYS", None)
 
 
+def write_component(component, path, name: str) -> dict:
+    """Write ``component`` (a ``wiring.Component``) as Verilog module ``name`` to ``path``;
+    returns ``{"module", "path", "ports": component_ports(component)}``.
+
+    The ports are given explicitly, in signature order, without the constant members: with
+    ``overflow="drop"`` the pipeline's input stream's ``ready`` is the constant 1, and letting
+    verilog.convert collect a Component's ports itself fails on it (TypeError: not a Signal).
+    ``clk`` and ``rst`` are added by the conversion (the sync domain)."""
+    signals = [Value.cast(value) for _, _, value in component.signature.flatten(component)
+               if not isinstance(value, Const)]
+    with _builtin_yosys():
+        text = verilog.convert(component, name=name, ports=signals, strip_internal_attrs=True)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(text)
+    return {"module": name, "path": str(p), "ports": component_ports(component)}
+
+
 def export_verilog(config_or_preset, path, *, name: str | None = None, **pipeline_args) -> dict:
     """Write the EventPipeline of ``config_or_preset`` to ``path`` as Verilog.
 
@@ -121,20 +145,9 @@ def export_verilog(config_or_preset, path, *, name: str | None = None, **pipelin
     """
     cfg = resolve_config(config_or_preset)
     module = name or f"evcollide_{cfg.name}"
-    top = EventPipeline(cfg, **pipeline_args)
-    ports = port_map(top)
-    # The ports are given explicitly, in signature order, without the constant members: with
-    # ``overflow="drop"`` the input stream's ``ready`` is the constant 1, and letting
-    # verilog.convert collect a Component's ports itself fails on it (TypeError: not a
-    # Signal). ``clk`` and ``rst`` are added by the conversion (the sync domain).
-    signals = [Value.cast(value) for _, _, value in top.signature.flatten(top)
-               if not isinstance(value, Const)]
-    with _builtin_yosys():
-        text = verilog.convert(top, name=module, ports=signals, strip_internal_attrs=True)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(text)
-    return {"module": module, "path": str(p), "ports": ports, "config": cfg}
+    info = write_component(EventPipeline(cfg, **pipeline_args), path, module)
+    info["config"] = cfg
+    return info
 
 
 def _main(argv=None) -> int:  # pragma: no cover - command line

@@ -22,11 +22,14 @@ values fit), plus one bit where a rounding constant is folded in.
 
 Structure and timing:
 
-- A free-running pipeline (no clock enable): an input register (``X0``, ``Y0``), then each
-  velocity evaluation is 4 register stages (products; sums; ``g`` products; velocity sums),
-  each stage point 4 (weights; ``dt`` multiply; subtract and round; clamp), the output 5
-  (weights; multiply; round; frame test and binning; address). Euler: 10 stages, RK2: 18,
-  RK3: 1 + 4 + 2 * (4 + 4) + 5 = 26, RK4: 34 (:attr:`latency`).
+- A free-running pipeline (no clock enable): an input register (``X0``, ``Y0``, the selected
+  coefficients), then each velocity evaluation is 4 register stages (products; sums; ``g``
+  products; velocity sums), each stage point 2 or 3 (weights, unless one weight alone: then
+  ``dt * 3`` is an input field; ``dt`` multiply; subtract and round), the output 4 (weights;
+  multiply; round; frame test and address); plus one stage after every product stage with an
+  operand wider than a DSP (its partial products merged) and one per stage-point clamp that can
+  act. :func:`_plan` counts them (:attr:`latency`): davis240 RK3 28, RK4 (the default profile)
+  42.
 - Credit flow control: the pipeline drains into an output FIFO of ``latency + 4`` entries and an
   item is taken only when pipeline plus FIFO hold fewer than that, so a stalled consumer never
   stalls the pipeline itself and throughput is one item a clock while ``o_stream`` keeps up.
@@ -94,6 +97,11 @@ def _single_term(weights) -> tuple[int, int, int] | None:
     return (i, mult, sh) if mult in (1, 3) else None
 
 
+def _operand_width(bits: int, is_signed: bool) -> int:
+    """Width of a ``bits``-wide value as a signed multiplier operand."""
+    return bits + (0 if is_signed else 1)
+
+
 def _plan(config: PipelineConfig) -> dict:
     """The datapath's shape for ``config``: per product stage whether an operand exceeds a DSP
     (``v{j}a``: the field's coefficient products of evaluation j, ``v{j}c``: its ``g`` products,
@@ -105,8 +113,7 @@ def _plan(config: PipelineConfig) -> dict:
     bounds = config.warp_bounds()
     bounds_nc = config.warp_bounds(clamp=False)
     lx, ly = gw.limit
-    wdt, wsigned = config.warp_dt_bits
-    dt_eff = wdt + (0 if wsigned else 1)
+    dt_eff = _operand_width(*config.warp_dt_bits)
     coef = {n: config.warp.format(n).width for n in COEFF_NAMES}
     plan: dict = {"dt_mults": sorted({t[1] for t in map(_single_term, gw.points)
                                       if t is not None and t[1] != 1})}
@@ -216,9 +223,7 @@ class WarpUnit(wiring.Component):
             return {f"c_{n}": (coef(st, n), bufs[0][n].shape()) for n in COEFF_NAMES}
 
         def eff(v):
-            """Width of ``v`` as a signed multiplier operand."""
-            sh = v.shape()
-            return sh.width + (0 if sh.signed else 1)
+            return _operand_width(v.shape().width, v.shape().signed)
 
         def mul_stage(st, prods, drop=(), split=True):
             """One register stage of products ``{name: (a, b, shape)}``. Where ``split`` and an
@@ -266,17 +271,14 @@ class WarpUnit(wiring.Component):
             return st
 
         # ---- input and stage 0 ------------------------------------------------------------
+        plan = self._plan
+        # The warp's time: dt from the window start, less the reference's offset.
         wdt_bits, wdt_signed = cfg.warp_dt_bits
-        wdt_eff = wdt_bits + (0 if wdt_signed else 1)
-        plan0 = self._plan
-
-        def warp_time(dt):
-            if not cfg.warp_origin_us:
-                return dt, unsigned(wdt_bits)
-            return dt - Const(cfg.warp_origin_us, signed(wdt_bits)), signed(wdt_bits)
+        wdt_shape = signed(wdt_bits) if wdt_signed else unsigned(wdt_bits)
 
         i = self.i_stream
         ev = i.payload.data.event
+        wdt = ev.dt - Const(cfg.warp_origin_us, wdt_shape) if cfg.warp_origin_us else ev.dt
         is_close = i.payload.kind == ItemKind.CLOSE
         depth = self.fifo_depth
         reserved = Signal(range(depth + 1))
@@ -317,10 +319,10 @@ class WarpUnit(wiring.Component):
         st = stage(s0, {
             "x": (ev.x, unsigned(lay.x_bits)),
             "y": (ev.y, unsigned(lay.y_bits)),
-            # The warp's time: dt from the window start, less the reference's offset.
-            "dt": warp_time(ev.dt),
-            **{f"dt{mm}": (_const_mul(warp_time(ev.dt)[0], mm), signed(wdt_eff + mm.bit_length()))
-               for mm in plan0["dt_mults"]},
+            "dt": (wdt, wdt_shape),
+            **{f"dt{mm}": (_const_mul(wdt, mm),
+                           signed(_operand_width(wdt_bits, wdt_signed) + mm.bit_length()))
+               for mm in plan["dt_mults"]},
             "tau": (ev.tau, unsigned(lay.tau_bits)),
             # Signed constants make the differences signed (unsigned - unsigned would wrap).
             "X0": ((ev.x << fp) - Const(cfg.cx_fx, signed(len(ev.x) + fp + 1)), bits("X0")),
@@ -328,7 +330,6 @@ class WarpUnit(wiring.Component):
             **coef_fields(s0),
         })
         st["PX"], st["PY"] = st["X0"], st["Y0"]
-        plan = self._plan
 
         # ---- velocity evaluation ------------------------------------------------------------
         sg = fpq + fp - fg

@@ -24,7 +24,7 @@ starts (causal: the mean rate over ``lookback_us`` before it): below ``switch_ra
 (still) profile, from it the ``moving`` profile, whose erosion may be a "k of 16" rank erosion
 (:func:`rank_erode4x4`; 16 is the 4x4 erosion of today). :func:`run_modes` runs a recording
 that way. It needs, in hardware, a per-window window length and warp reference and a rank
-erosion (or a per-window ``count_min``): /work/notes/eval_request.md.
+erosion (or a per-window ``count_min``): docs/evaluation.md, "Future hardware levers".
 """
 
 from __future__ import annotations

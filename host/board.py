@@ -548,7 +548,7 @@ def _port_name(port) -> str:
 
 def configure_parser(p) -> None:
     """Options of ``evcollide run`` (detect's camera, IMU and algorithm options)."""
-    from evcollide.host.cli import _add_algorithm_options
+    from evcollide.host.cli import _add_algorithm_options, _add_input_options
     p.add_argument("recording", nargs="?", default=None,
                    help="recording whose frame, intrinsics and IMU to use (its events go to "
                         "the board through the sensor input, not through the host)")
@@ -556,15 +556,7 @@ def configure_parser(p) -> None:
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD)
     p.add_argument("--preset", default=None, help="the bitstream's preset (davis240, ...); "
                    "default: the frame of --frame or the recording")
-    p.add_argument("--format", default=None, help="dissertation, rpg, aedat4, evt2, evt3")
-    p.add_argument("--imu", default=None, help="IMU file (t_us gx gy gz, or RPG imu.txt)")
-    p.add_argument("--imu-offset-us", type=int, default=0, help="added to IMU timestamps")
-    p.add_argument("--imu-mode", default="offline", help="offline or causal")
-    p.add_argument("--imu-rotation", default=None, help="IMU-to-camera rotation, 9 numbers")
-    p.add_argument("--calib", default=None, help="RPG calib.txt (fx fy cx cy k1 k2 p1 p2 k3)")
-    p.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels")
-    p.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
-    p.add_argument("--frame", default=None, help="sensor size WxH")
+    _add_input_options(p)
     _add_algorithm_options(p)
     p.add_argument("--ahead", type=int, default=COEFF_AHEAD,
                    help=f"coefficient sets kept ahead of the board ({COEFF_AHEAD})")
@@ -663,10 +655,9 @@ def _open_port(name: str, baud: int):
 def run_cli(args) -> int:
     """``evcollide run``: the board's host. Prints one line per window (as ``detect``) and a
     summary; ``--json`` writes ``{"port", "config", "windows": [...], "summary"}``."""
-    import json
     from evcollide.host.build import board_config
     from evcollide.host.cli import _params
-    from evcollide.host.errors import InputError
+    from evcollide.host.errors import InputError, write_json
     params = _params(args)
     camera, rec = _run_camera(args)
     config = board_config(args.preset, params, camera)
@@ -724,15 +715,10 @@ def run_cli(args) -> int:
           f"{b.get('rx_errors', 0) + summary['link_errors']} link errors, "
           f"{summary['seconds']} s")
     if args.json:
-        path = Path(args.json)
         doc = {"port": args.port, "config": {"name": config.name, "width": config.width,
                                              "height": config.height,
                                              "window_us": config.window_us,
                                              "fingerprint": f"{session.fmt.fingerprint:08x}"},
                "windows": sorted(rows, key=lambda r: r["index"]), "summary": summary}
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(doc, indent=1))
-        except OSError as e:
-            raise InputError(f"{path}: cannot write ({e.strerror})") from None
+        write_json(args.json, doc)
     return 0

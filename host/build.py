@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from evcollide.host.errors import InputError
+from evcollide.host.errors import InputError, write_json
 
 __all__ = ["BOARDS", "TOOLCHAIN_DEFAULTS", "DEFAULT_NEXTPNR_OPTS", "board_config",
            "configure_parser", "run_build", "parse_report", "build_bitstream",
@@ -282,12 +282,7 @@ def run_build(args) -> int:
                           nextpnr_opts=args.nextpnr_opts)
     _print_report(rep)
     if args.json:
-        path = Path(args.json)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(rep, indent=1))
-        except OSError as e:
-            raise InputError(f"{path}: cannot write ({e.strerror})") from None
+        write_json(args.json, rep)
     return 0
 
 

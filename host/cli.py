@@ -7,7 +7,6 @@ and exit status 2, never a traceback; outputs of the windows already processed a
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -17,7 +16,7 @@ import numpy as np
 from evcollide.golden.params import (MORPHOLOGIES, PROFILES, SCORES, WARP_REFERENCES, WARPS,
                                      profile)
 from evcollide.golden.types import Camera
-from evcollide.host.errors import InputError
+from evcollide.host.errors import InputError, write_json
 
 __all__ = ["main", "build_parser"]
 
@@ -58,6 +57,19 @@ def _positive(name: str, value: float) -> float:
     if not np.isfinite(value) or value <= 0:
         raise InputError.option(name, f"must be a positive number, not {value!r}")
     return value
+
+
+def _add_input_options(p: argparse.ArgumentParser) -> None:
+    """A recording's format, IMU and camera options (detect, evaluate, cosim, run)."""
+    p.add_argument("--format", default=None, help="dissertation, rpg, aedat4, evt2, evt3")
+    p.add_argument("--imu", default=None, help="IMU file (t_us gx gy gz, or RPG imu.txt)")
+    p.add_argument("--imu-offset-us", type=int, default=0, help="added to IMU timestamps")
+    p.add_argument("--imu-mode", default="offline", help="offline or causal")
+    p.add_argument("--imu-rotation", default=None, help="IMU-to-camera rotation, 9 numbers")
+    p.add_argument("--calib", default=None, help="RPG calib.txt (fx fy cx cy k1 k2 p1 p2 k3)")
+    p.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels")
+    p.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
+    p.add_argument("--frame", default=None, help="sensor size WxH")
 
 
 def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
@@ -254,12 +266,7 @@ class _Outputs:
         if error:
             self.doc["error"] = error
         if getattr(self.args, "json", None):
-            path = Path(self.args.json)
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(json.dumps(self.doc, indent=1))
-            except OSError as e:
-                raise InputError(f"{path}: cannot write ({e.strerror})")
+            write_json(self.args.json, self.doc)
 
 
 def _progress(total_windows: int | None, enabled: bool):
@@ -374,15 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("detect", help="run a recording through the pipeline")
     d.add_argument("recording")
-    d.add_argument("--format", default=None, help="dissertation, rpg, aedat4, evt2, evt3")
-    d.add_argument("--imu", default=None, help="IMU file (t_us gx gy gz, or RPG imu.txt)")
-    d.add_argument("--imu-offset-us", type=int, default=0, help="added to IMU timestamps")
-    d.add_argument("--imu-mode", default="offline", help="offline or causal")
-    d.add_argument("--imu-rotation", default=None, help="IMU-to-camera rotation, 9 numbers")
-    d.add_argument("--calib", default=None, help="RPG calib.txt (fx fy cx cy k1 k2 p1 p2 k3)")
-    d.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels")
-    d.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
-    d.add_argument("--frame", default=None, help="sensor size WxH")
+    _add_input_options(d)
     _add_algorithm_options(d)
     from evcollide.host.evaluate import add_future_options
     add_future_options(d)

@@ -1,8 +1,12 @@
-"""The one exception type that the command line turns into a one-line message and exit 2."""
+"""The one exception type that the command line turns into a one-line message and exit 2, and
+:func:`write_json`, the commands' JSON output that fails with one."""
 
 from __future__ import annotations
 
-__all__ = ["InputError"]
+import json
+from pathlib import Path
+
+__all__ = ["InputError", "write_json"]
 
 
 class InputError(Exception):
@@ -20,3 +24,15 @@ class InputError(Exception):
     @classmethod
     def option(cls, name: str, message: str) -> "InputError":
         return cls(f"option {name}: {message}")
+
+
+def write_json(path, doc) -> Path:
+    """Write ``doc`` as indented JSON to ``path`` (its folder created); a file that cannot be
+    written is an :class:`InputError` naming it."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc, indent=1))
+    except OSError as e:
+        raise InputError(f"{path}: cannot write ({e.strerror})") from None
+    return path

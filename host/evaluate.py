@@ -22,7 +22,6 @@ the clustering alternatives (``--cluster``) are algorithm options.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -31,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evcollide.host.errors import InputError
+from evcollide.host.errors import InputError, write_json
 
 __all__ = ["configure_parser", "run_evaluate", "add_future_options", "future_config",
            "merge_truth", "truth_frame", "end_boxes", "Run", "DEFAULT_SEED",
@@ -114,6 +113,7 @@ def future_config(args, camera, params) -> dict:
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
     """Options of ``evaluate`` (the lead's CLI adds the algorithm options to ``p``)."""
+    from evcollide.host.cli import _add_input_options
     p.add_argument("--preset", action="append", default=None, metavar="NAME",
                    help="a scene preset or 'all' (repeatable, comma lists; all nine when "
                         "neither --preset nor --recording is given)")
@@ -130,15 +130,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recording", action="append", default=None, metavar="FILE",
                    help="a static-camera recording, scored against truth from its events "
                         "(repeatable)")
-    p.add_argument("--format", default=None, help="recording format (see detect)")
-    p.add_argument("--imu", default=None, help="IMU file for the recordings")
-    p.add_argument("--imu-offset-us", type=int, default=0)
-    p.add_argument("--imu-mode", default="offline", help="offline or causal")
-    p.add_argument("--imu-rotation", default=None, help="IMU-to-camera rotation, 9 numbers")
-    p.add_argument("--calib", default=None, help="RPG calib.txt for the recordings")
-    p.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels")
-    p.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
-    p.add_argument("--frame", default=None, help="sensor size WxH")
+    _add_input_options(p)
     p.add_argument("--max-windows", type=int, default=None,
                    help="at most this many windows per recording")
     p.add_argument("--json", default=None, help="write every figure as JSON")
@@ -791,10 +783,5 @@ def run_evaluate(args) -> int:
                "runs": [_run_doc(r) for r in runs], "seconds": round(elapsed, 2)}
         if sweeps is not None:
             doc["sweeps"] = sweeps
-        path = Path(args.json)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(_clean(doc), indent=1))
-        except OSError as e:
-            raise InputError(f"{path}: cannot write ({e.strerror})")
+        write_json(args.json, _clean(doc))
     return 0

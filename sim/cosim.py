@@ -52,16 +52,14 @@ transfer of its closing tick (its events, the close, and any coefficient wait).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from evcollide.host.errors import InputError
+from evcollide.host.errors import InputError, write_json
 
 __all__ = ["configure_parser", "run_cosim", "WindowCompare", "compare_window", "CosimResult",
            "cosim_windows", "PACE_OFFSET_EXTRA"]
@@ -72,20 +70,12 @@ PACE_OFFSET_EXTRA = 64
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
     """Options of ``cosim``: detect's input and algorithm options plus the timing ones."""
-    from evcollide.host.cli import _add_algorithm_options
+    from evcollide.host.cli import _add_algorithm_options, _add_input_options
     p.add_argument("recording", nargs="?", default=None, help="the recording (or --preset)")
     p.add_argument("--preset", default=None, help="a synthetic scene preset instead")
     p.add_argument("--seed", type=int, default=0, help="preset seed (0)")
     p.add_argument("--duration", type=float, default=0.2, help="preset seconds (0.2)")
-    p.add_argument("--format", default=None, help="dissertation, rpg, aedat4, evt2, evt3")
-    p.add_argument("--imu", default=None, help="IMU file (t_us gx gy gz, or RPG imu.txt)")
-    p.add_argument("--imu-offset-us", type=int, default=0, help="added to IMU timestamps")
-    p.add_argument("--imu-mode", default="offline", help="offline or causal")
-    p.add_argument("--imu-rotation", default=None, help="IMU-to-camera rotation, 9 numbers")
-    p.add_argument("--calib", default=None, help="RPG calib.txt (fx fy cx cy k1 k2 p1 p2 k3)")
-    p.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels")
-    p.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
-    p.add_argument("--frame", default=None, help="sensor size WxH")
+    _add_input_options(p)
     _add_algorithm_options(p)
     from evcollide.host.evaluate import add_future_options
     add_future_options(p)
@@ -453,12 +443,7 @@ def run_cosim(args) -> int:
                   f"{row['burst_event_cycles']:7d} clocks for the events{pace}{diff}")
     _summary(doc)
     if args.json:
-        path = Path(args.json)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(doc, indent=1))
-        except OSError as e:
-            raise InputError(f"{path}: cannot write ({e.strerror})")
+        write_json(args.json, doc)
     return 0 if doc["identical"] else 1
 
 

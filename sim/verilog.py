@@ -42,24 +42,20 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
 import re
-from pathlib import Path
 
-from amaranth.back import verilog
-from amaranth.hdl import Const, Module, Shape, Signal, Value
+from amaranth.hdl import Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import Out
 
 from evcollide.golden.config import PipelineConfig
 from evcollide.hdl.bank import BANK_LATENCY
-from evcollide.hdl.export import export_verilog, port_map
+from evcollide.hdl.export import export_verilog, port_map, write_component
 from evcollide.hdl.layouts import layouts
 from evcollide.hdl.pipeline import EventPipeline
 
 __all__ = ["TOP_NAME", "CLEAR_LAG", "GEOMETRIES", "ProbedPipeline", "export_top",
-           "export_block", "ports_of", "sim_lanes", "geometry_lanes", "strip_zero_memory_init"]
+           "export_block", "sim_lanes", "geometry_lanes", "strip_zero_memory_init"]
 
 #: Bank geometries of a simulation build (see the module docstring).
 GEOMETRIES = ("sim", "board")
@@ -69,18 +65,6 @@ CLEAR_LAG = 1
 
 #: Module name of every exported top level here (the Verilator prefix is ``Vtop`` anyway).
 TOP_NAME = "top"
-
-
-@contextlib.contextmanager
-def _builtin_yosys():
-    old = os.environ.get("AMARANTH_USE_YOSYS")
-    if old is None:
-        os.environ["AMARANTH_USE_YOSYS"] = "builtin"
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop("AMARANTH_USE_YOSYS", None)
 
 
 class ProbedPipeline(wiring.Component):
@@ -171,32 +155,10 @@ def strip_zero_memory_init(text: str) -> tuple[str, int]:
     return out, n
 
 
-def ports_of(component) -> list[dict]:
-    """``port_map``-style list (``name``, ``dir``, ``width``) of any component's ports."""
-    out = []
-    for path, member, value in component.signature.flatten(component):
-        if isinstance(value, Const):
-            continue
-        out.append({"name": "__".join(map(str, path)),
-                    "dir": "in" if member.flow == wiring.In else "out",
-                    "width": Shape.cast(member.shape).width})
-    out += [{"name": "clk", "dir": "in", "width": 1}, {"name": "rst", "dir": "in", "width": 1}]
-    return out
-
-
 def export_block(component, path, name: str = TOP_NAME) -> dict:
     """Write ``component`` (a ``wiring.Component``) as Verilog module ``name`` to ``path``;
-    returns ``{"module", "path", "ports"}``."""
-    # Explicit ports: a constant member (an always-ready stream's ready) is not a port, and
-    # verilog.convert rejects it when it collects the ports itself.
-    ports = [Value.cast(value) for _, _, value in component.signature.flatten(component)
-             if not isinstance(value, Const)]
-    with _builtin_yosys():
-        text = verilog.convert(component, name=name, ports=ports, strip_internal_attrs=True)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(text)
-    return {"module": name, "path": str(p), "ports": ports_of(component)}
+    returns ``{"module", "path", "ports"}`` (:func:`evcollide.hdl.export.write_component`)."""
+    return write_component(component, path, name)
 
 
 def export_top(config: PipelineConfig, path, *, probes: bool = False, **pipeline_args) -> dict:
