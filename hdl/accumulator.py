@@ -156,18 +156,21 @@ class Accumulator(wiring.Component):
         busy = Signal(2)
         m.d.comb += [self.acc_bank.eq(acc_bank), self.busy.eq(busy)]
 
+        # Only the valid flags are reset: addresses, times and values are data, used where
+        # valid is set, so a reset does not fan out to them (see hdl/warp_unit.py).
         def slot(name, with_val=False):
-            s = {"valid": Signal(name=f"{name}_valid"), "addr": Signal(lay.addr_bits,
-                                                                       name=f"{name}_addr")}
+            s = {"valid": Signal(name=f"{name}_valid"),
+                 "addr": Signal(lay.addr_bits, name=f"{name}_addr", reset_less=True)}
             if with_val:
-                s["val"] = Signal(lay.cell, name=f"{name}_val")
+                s["val"] = Signal(lay.cell, name=f"{name}_val", reset_less=True)
             return s
 
         R = BANK_LATENCY
         # e[0] presents the address; e[R] receives the bank data; e[R + 1] computes.
         e = [slot(f"e{n}") for n in range(R + 2)]
         for st in e:
-            st["tau"] = Signal(lay.tau_bits, name=st["addr"].name.replace("addr", "tau"))
+            st["tau"] = Signal(lay.tau_bits, name=st["addr"].name.replace("addr", "tau"),
+                               reset_less=True)
         # Events ahead whose write the bank read cannot see: the result register presents the
         # write R + 2 clocks after the read, the bank commits it BANK_WRITE_LATENCY later.
         n_fwd = R + 2 + BANK_WRITE_LATENCY
@@ -175,7 +178,7 @@ class Accumulator(wiring.Component):
         h = [slot(f"h{n}", True) for n in range(1, n_fwd - 1)]
         mflags = Signal(n_fwd)       # at e[R]: bit k-1 set = same pixel as the event k ahead
         m1 = Signal()                # at e[R + 1]: same pixel as the event 1 ahead
-        pre = Signal(lay.cell)
+        pre = Signal(lay.cell, reset_less=True)
 
         # ---- input ---------------------------------------------------------------------------
         is_close = i.payload.kind == ItemKind.CLOSE

@@ -226,9 +226,11 @@ def measure_throughput(config: PipelineConfig | None = None, per_window: int = 2
 BLOCKS = ("accumulator", "morphology", "mean", "scanner", "warp", "mask_output", "pipeline")
 
 
-def make_block(name: str, config: PipelineConfig, bank_primitive: str = "dp16kd"):
+def make_block(name: str, config: PipelineConfig, bank_primitive: str = "dp16kd",
+               mult_primitive: str = "mult18x18d"):
     """The component ``name`` (one of :data:`BLOCKS`) for ``config``; the banks use
-    ``bank_primitive`` (the board's DP16KD instances by default)."""
+    ``bank_primitive`` (the board's DP16KD instances by default), the warp's products
+    ``mult_primitive`` (the board's MULT18X18D instances by default)."""
     from .accumulator import Accumulator
     from .mask_output import MaskOutput
     from .mean_unit import MeanUnit
@@ -240,9 +242,10 @@ def make_block(name: str, config: PipelineConfig, bank_primitive: str = "dp16kd"
         "morphology": lambda: MorphologyChain(config),
         "mean": lambda: MeanUnit(config),
         "scanner": lambda: Scanner(config),
-        "warp": lambda: WarpUnit(config),
+        "warp": lambda: WarpUnit(config, mult_primitive=mult_primitive),
         "mask_output": lambda: MaskOutput(config),
-        "pipeline": lambda: EventPipeline(config, bank_primitive=bank_primitive),
+        "pipeline": lambda: EventPipeline(config, bank_primitive=bank_primitive,
+                                          mult_primitive=mult_primitive),
     }
     if name not in makers:
         raise ValueError(f"block must be one of {', '.join(BLOCKS)}, not {name!r}")
@@ -305,18 +308,20 @@ def _main(argv=None) -> None:  # pragma: no cover - commands for docs/results.md
     f.add_argument("--seed", type=int, default=1)
     f.add_argument("--opts", default="", help="more nextpnr options")
     f.add_argument("--bank", default="dp16kd", help="bank primitive: memory or dp16kd")
+    f.add_argument("--mult", default="mult18x18d",
+                   help="warp product primitive: fabric or mult18x18d")
     f.add_argument("--build-dir", default=None)
     args = ap.parse_args(argv)
     if args.cmd == "fmax":
         from evcollide.golden.params import profile
         from evcollide.host.build import board_config
         cfg = board_config(args.preset, profile(args.profile))
-        blk = make_block(args.block, cfg, args.bank)
+        blk = make_block(args.block, cfg, args.bank, args.mult)
         rep = block_fmax(blk, args.build_dir or f"build/fmax-{args.block}-{args.preset}",
                          name=args.block, seed=args.seed, nextpnr_opts=args.opts)
         res = rep["resources"]
         print(json.dumps({"block": args.block, "preset": args.preset, "seed": args.seed,
-                          "opts": args.opts, "fmax_mhz": rep["fmax_mhz"],
+                          "opts": args.opts, "bank": args.bank, "mult": args.mult, "fmax_mhz": rep["fmax_mhz"],
                           "seconds": rep["seconds"],
                           "cells": {c: res[c] for c in ("LUT4", "TRELLIS_FF", "DP16KD",
                                                           "MULT18X18D") if c in res},

@@ -74,12 +74,15 @@ class EventPipeline(wiring.Component):
     ``config.memory()``); ``t_bits`` (input timestamp width, default 32);
     ``poison_collisions`` (simulation only: a bank read colliding with a write returns all
     ones, proving the design never uses it; see :mod:`.bank`); ``bank_primitive``
-    (``"memory"``, or ``"dp16kd"`` for an ECP5 board top: see :class:`.bank.Bank`).
+    (``"memory"``, or ``"dp16kd"`` for an ECP5 board top: see :class:`.bank.Bank`);
+    ``mult_primitive`` (``"fabric"``, or ``"mult18x18d"`` for an ECP5 board top: see
+    :data:`.warp_unit.MULT_PRIMITIVES`).
     """
 
     def __init__(self, config: PipelineConfig, *, overflow: str = "stall",
                  input_fifo_depth: int = 16, lanes=None, t_bits: int = 32,
-                 poison_collisions: bool = False, bank_primitive: str = "memory"):
+                 poison_collisions: bool = False, bank_primitive: str = "memory",
+                 mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"EventPipeline config must be a PipelineConfig, "
                                          f"not {config!r}"))
@@ -92,6 +95,7 @@ class EventPipeline(wiring.Component):
         self._lanes = lanes
         self._poison = bool(poison_collisions)
         self._primitive = bank_primitive
+        self._mult = mult_primitive
         self._t_bits = check_int(self, "t_bits", t_bits, 2, 64)
         self._lay = lay = layouts(config, t_bits)
         super().__init__({
@@ -120,7 +124,7 @@ class EventPipeline(wiring.Component):
         cfg, tb = self._config, self._t_bits
         m.submodules.in_fifo = in_fifo = StreamFIFO(self._lay.event_in, self._fifo_depth)
         m.submodules.clock = clock = WindowClock(cfg, tb)
-        m.submodules.warp = warp = WarpUnit(cfg, tb)
+        m.submodules.warp = warp = WarpUnit(cfg, tb, mult_primitive=self._mult)
         m.submodules.acc = acc = Accumulator(cfg, lanes=self._lanes, t_bits=tb,
                                              poison_collisions=self._poison,
                                              bank_primitive=self._primitive)

@@ -49,7 +49,7 @@ the window after. Each window, empty ones included, consumes exactly one set.
 
 from __future__ import annotations
 
-from amaranth.hdl import Const, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import ClockSignal, Const, Instance, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -60,7 +60,44 @@ from .checks import reject
 from .layouts import ItemKind, layouts
 from .streams import StreamFIFO, sat_add
 
-__all__ = ["WarpUnit"]
+__all__ = ["MULT_PRIMITIVES", "WarpUnit"]
+
+#: How a product stage is built: ``"fabric"`` (``a * b`` into a register; Yosys maps the
+#: multiply to a combinational MULT18X18D followed by fabric flip-flops; portable, simulates)
+#: or ``"mult18x18d"`` (ECP5 board tops: every product whose operands fit 18 x 18 is a
+#: ``MULT18X18D`` instance whose own output register is the stage register).
+MULT_PRIMITIVES = ("fabric", "mult18x18d")
+
+
+def _mult18x18d(m, name: str, a, b, p) -> None:
+    """``p`` (a ``signed(36)`` signal) <= ``a * b`` one clock later, in one ECP5 MULT18X18D
+    with its output register (``REG_OUTPUT_CLK = CLK0``, no input or pipeline register):
+    the multiplier's 3.9 ns lie between the operand flip-flops' route and the DSP's own
+    register, so no fabric route follows the multiplier. Operands of at most 18 bits as
+    signed values (unsigned ones at most 17), extended to 18 bits and multiplied signed."""
+    a18 = Signal(signed(18), name=f"{name}_a")
+    b18 = Signal(signed(18), name=f"{name}_b")
+    m.d.comb += [a18.eq(a), b18.eq(b)]
+    ports = {}
+    for k in range(18):
+        ports[f"i_A{k}"] = a18[k]
+        ports[f"i_B{k}"] = b18[k]
+        ports[f"i_C{k}"] = 0
+    for k in range(36):
+        ports[f"o_P{k}"] = p[k]
+    for k in range(4):
+        ports[f"i_CLK{k}"] = ClockSignal() if k == 0 else 0
+        ports[f"i_CE{k}"] = 1 if k == 0 else 0
+        ports[f"i_RST{k}"] = 0
+    m.submodules[name] = Instance(
+        "MULT18X18D",
+        p_REG_INPUTA_CLK="NONE", p_REG_INPUTB_CLK="NONE", p_REG_INPUTC_CLK="NONE",
+        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
+        p_REG_OUTPUT_RST="RST0", p_GSR="DISABLED", p_RESETMODE="SYNC",
+        p_MULT_BYPASS="DISABLED", p_SOURCEB_MODE="B_SHIFT", p_CAS_MATCH_REG="FALSE",
+        p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED",
+        p_CLK3_DIV="ENABLED", p_HIGHSPEED_CLK="NONE",
+        i_SIGNEDA=1, i_SIGNEDB=1, i_SOURCEA=0, i_SOURCEB=0, **ports)
 
 
 def _const_mul(v, c: int):
@@ -82,6 +119,10 @@ def _const_mul(v, c: int):
 #: Widest signed operand of an ECP5 MULT18X18D, and where a wider operand is cut.
 _DSP = 18
 _CUT = 17
+# The stage fields a reset clears; every other field is data, used only where ``valid`` is
+# set, so its registers are reset-less: a reset fanned out to the warp's ~11k data flip-flops
+# was a 14,851-sink net through the fabric, the full board top's congestion and critical path.
+_CONTROL = ("valid", "close", "sel")
 
 
 def _single_term(weights) -> tuple[int, int, int] | None:
@@ -148,16 +189,22 @@ def _plan(config: PipelineConfig) -> dict:
 class WarpUnit(wiring.Component):
     """The fixed-point warp (see the module docstring).
 
-    Parameters: ``config`` (:class:`PipelineConfig`), ``t_bits`` (only to share the layouts).
+    Parameters: ``config`` (:class:`PipelineConfig`), ``t_bits`` (only to share the layouts),
+    ``mult_primitive`` (:data:`MULT_PRIMITIVES`; same results and latency either way).
     Members: ``i_stream`` (``Layouts.clock_item``), ``i_coeff`` (``Layouts.coeffs``),
     ``o_stream`` (``Layouts.warp_item``), ``coeff_wait`` (an item waits for its window's
     coefficients this clock).
     """
 
-    def __init__(self, config: PipelineConfig, t_bits: int = 32):
+    def __init__(self, config: PipelineConfig, t_bits: int = 32, mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"WarpUnit config must be a PipelineConfig, "
                                          f"not {config!r}"))
+        if mult_primitive not in MULT_PRIMITIVES:
+            raise reject(self, ValueError(f"WarpUnit mult_primitive must be one of "
+                                          f"{', '.join(MULT_PRIMITIVES)}, not "
+                                          f"{mult_primitive!r}"))
+        self._mult = mult_primitive
         self._config = config
         self._lay = layouts(config, t_bits)
         self._plan = _plan(config)
@@ -198,7 +245,7 @@ class WarpUnit(wiring.Component):
             return signed(table[name][0] + extra)
 
         # ---- coefficient double buffer ----------------------------------------------------
-        bufs = [Signal(lay.coeffs, name=f"coeff_buf{n}") for n in range(2)]
+        bufs = [Signal(lay.coeffs, name=f"coeff_buf{n}", reset_less=True) for n in range(2)]
         loaded = Signal(2)
         fill = Signal()
         cur = Signal()
@@ -235,14 +282,24 @@ class WarpUnit(wiring.Component):
             parts, merges = {}, {}
             for name, (a, b, shape) in prods.items():
                 if not split or (eff(a) <= _DSP and eff(b) <= _DSP):
-                    parts[name] = (a * b, shape)
+                    parts[name] = (a, b, shape)
                     continue
                 w, o = (a, b) if eff(a) >= eff(b) else (b, a)
                 hi = w[_CUT:].as_signed() if w.shape().signed else w[_CUT:]
-                parts[f"{name}_lo"] = (o * w[:_CUT], signed(len(o) + _CUT + 2))
-                parts[f"{name}_hi"] = (o * hi, signed(len(o) + len(w) - _CUT + 2))
+                parts[f"{name}_lo"] = (o, w[:_CUT], signed(len(o) + _CUT + 2))
+                parts[f"{name}_hi"] = (o, hi, signed(len(o) + len(w) - _CUT + 2))
                 merges[name] = shape
-            st = stage(st, parts, drop=drop)
+            fabric, dsp = {}, {}
+            for name, (a, b, shape) in parts.items():
+                if self._mult == "mult18x18d" and eff(a) <= _DSP and eff(b) <= _DSP:
+                    p = Signal(signed(36), name=f"s{n_stage[0] + 1}_{name}_p")
+                    _mult18x18d(m, f"s{n_stage[0] + 1}_{name}_dsp", a, b, p)
+                    r = Signal(shape, name=f"s{n_stage[0] + 1}_{name}")
+                    m.d.comb += r.eq(p)
+                    dsp[name] = r
+                else:
+                    fabric[name] = (a * b, shape)
+            st = stage(st, fabric, drop=drop, registered=dsp)
             if merges:
                 st = stage(st, {n: ((st[f"{n}_hi"] << _CUT) + st[f"{n}_lo"], sh)
                                 for n, sh in merges.items()},
@@ -252,20 +309,21 @@ class WarpUnit(wiring.Component):
         # ---- pipeline helpers ---------------------------------------------------------------
         n_stage = [0]
 
-        def stage(prev, updates, drop=()):
+        def stage(prev, updates, drop=(), registered=None):
             """Register every field of ``prev`` (except ``drop``) and the ``updates``
-            ``{name: (expr, shape)}`` into a new stage."""
+            ``{name: (expr, shape)}`` into a new stage; ``registered`` ``{name: signal}``
+            joins it as it is (a DSP's output register, already one clock behind)."""
             n_stage[0] += 1
             k = n_stage[0]
-            st = {}
+            st = dict(registered or {})
             for name, sig in prev.items():
-                if name in drop or name in updates:
+                if name in drop or name in updates or name in st:
                     continue
-                r = Signal.like(sig, name=f"s{k}_{name}")
+                r = Signal.like(sig, name=f"s{k}_{name}", reset_less=name not in _CONTROL)
                 m.d.sync += r.eq(sig)
                 st[name] = r
             for name, (expr, shape) in updates.items():
-                r = Signal(shape, name=f"s{k}_{name}")
+                r = Signal(shape, name=f"s{k}_{name}", reset_less=name not in _CONTROL)
                 m.d.sync += r.eq(expr)
                 st[name] = r
             return st

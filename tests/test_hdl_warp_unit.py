@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from amaranth.hdl import Cat, Elaboratable, Module, Mux
 
 from evcollide.golden.config import COEFF_NAMES, PipelineConfig, WarpFormat, WindowCoeffs
 from evcollide.golden.model import WarpUnit as GoldenWarp
@@ -54,8 +55,8 @@ def make_windows(cfg, rng, n_win, n_ev, kinds):
     return wins
 
 
-def run_warp(cfg, wins, src=None, snk=None, csrc=None):
-    dut = WarpUnit(cfg)
+def run_warp(cfg, wins, src=None, snk=None, csrc=None, mult_primitive="fabric"):
+    dut = WarpUnit(cfg, mult_primitive=mult_primitive)
     lay = layouts(cfg)
     clock = GoldenClock(cfg)
     items, coeffs = [], []
@@ -232,3 +233,68 @@ def test_centre_reference_signed_warp_time(order):
     c = wins[0][0]
     r = gw.warp(np.array([3, 9]), np.array([2, 7]), np.array([w // 2, w // 2]), c)
     assert r.x.tolist() == [3, 9] and r.y.tolist() == [2, 7], (r.x, r.y)
+
+
+class MULT18X18DModel(Elaboratable):
+    """Behaviour of the ECP5 MULT18X18D as the board's warp uses it (Lattice TN1267 / Yosys's
+    ECP5 cells): A and B 18 bits, signed when SIGNEDA / SIGNEDB is high, P = A * B (36 bits)
+    through the output register clocked by CLK0 with CE0 (REG_OUTPUT_CLK = "CLK0"), no input
+    or pipeline register. Stands in for ``Instance("MULT18X18D", ...)`` so the warp's wiring
+    of the primitive (extension, signs, port order) is simulated."""
+
+    def __init__(self, kind, **kw):
+        assert kind == "MULT18X18D", kind
+        self.kw = kw
+
+    def elaborate(self, platform):
+        k = self.kw
+        assert k["p_REG_OUTPUT_CLK"] == "CLK0" and k["p_REG_PIPELINE_CLK"] == "NONE"
+        assert k["p_REG_INPUTA_CLK"] == "NONE" and k["p_REG_INPUTB_CLK"] == "NONE"
+        assert "i_SRIA0" not in k, "SRIA/SRIB have no fabric route (leave them open)"
+        m = Module()
+        a = Cat(*(k[f"i_A{i}"] for i in range(18)))
+        b = Cat(*(k[f"i_B{i}"] for i in range(18)))
+        a = Mux(k["i_SIGNEDA"], a.as_signed(), a.as_unsigned())
+        b = Mux(k["i_SIGNEDB"], b.as_signed(), b.as_unsigned())
+        p = Cat(*(k[f"o_P{i}"] for i in range(36)))
+        with m.If(k["i_CE0"]):
+            m.d.sync += p.eq(a.as_signed() * b.as_signed())
+        return m
+
+
+@pytest.mark.parametrize("order,centre", [(3, False), (4, True)])
+def test_mult18x18d_products_equal_golden(monkeypatch, order, centre):
+    # The board's warp (every product that fits 18 x 18 a MULT18X18D instance with its output
+    # register, hdl/warp_unit.py) with a behavioural model of the primitive: same results and
+    # latency as the fabric products, with stalls on both sides.
+    import evcollide.hdl.warp_unit as wu
+    made = []
+    monkeypatch.setattr(wu, "Instance", lambda *a, **k: made.append(a) or MULT18X18DModel(*a, **k))
+    w = 10_000
+    cfg = PipelineConfig(width=16, height=12, window_us=w,
+                         warp_origin_us=w // 2 if centre else 0,
+                         warp=WarpFormat.design(16, 12, w // 2 + 1 if centre else w,
+                                                order=order))
+    rng = np.random.default_rng(70 + order)
+    wins = make_windows(cfg, rng, 6, 60, ["real", "extreme", "real", "zero"])
+    got, dut = run_warp(cfg, wins, src=Pacing(0.3, 3, 1), snk=Pacing(0.4, 6, 2),
+                        mult_primitive="mult18x18d")
+    check(cfg, wins, got)
+    assert dut.latency == _plan(cfg)["latency"]
+    assert len(made) >= 8, f"{len(made)} MULT18X18D instances"
+
+
+def test_mult18x18d_instances():
+    # davis240 at the default profile's warp: how many products are DSP instances.
+    from amaranth.hdl import Fragment
+    from evcollide.golden.params import profile
+    from evcollide.host.build import board_config
+    cfg = board_config("davis240", profile("default"))
+    frag = Fragment.get(WarpUnit(cfg, mult_primitive="mult18x18d"), None)
+    n = sum(getattr(sub, "type", None) == "MULT18X18D" for sub, _, _ in frag.subfragments)
+    assert n > 0, "no MULT18X18D instance"
+    frag = Fragment.get(WarpUnit(cfg), None)
+    assert not any(getattr(sub, "type", None) == "MULT18X18D" for sub, _, _ in
+                   frag.subfragments), "fabric products must not instantiate"
+    with pytest.raises(ValueError, match="mult_primitive must be one of fabric, mult18x18d"):
+        WarpUnit(cfg, mult_primitive="dsp")

@@ -71,14 +71,16 @@ class BoardCore(wiring.Component):
     Parameters: ``config`` (:class:`PipelineConfig`), ``divisor`` (UART clocks per bit),
     ``word_fifo_depth`` (power of two), ``coeff_fifo_depth``, ``lanes`` (the pipeline's bank
     structure, default from the configuration), ``tx_fifo_bytes``, ``t_bits`` (32),
-    ``bank_primitive`` (``"memory"``; the ULX3S top passes ``"dp16kd"``).
+    ``bank_primitive`` (``"memory"``; the ULX3S top passes ``"dp16kd"``), ``mult_primitive``
+    (``"fabric"``; the ULX3S top passes ``"mult18x18d"``).
     Members: ``word_data`` (16), ``word_valid`` (``word`` domain), ``uart_rx``, ``uart_tx``,
     ``leds`` (8), ``counters`` (the 16 :data:`BOARD_COUNTERS`, as the link reports them).
     """
 
     def __init__(self, config: PipelineConfig, *, divisor: int = 33,
                  word_fifo_depth: int = 1024, coeff_fifo_depth: int = 16, lanes=None,
-                 tx_fifo_bytes: int = 4096, t_bits: int = 32, bank_primitive: str = "memory"):
+                 tx_fifo_bytes: int = 4096, t_bits: int = 32, bank_primitive: str = "memory",
+                 mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"BoardCore config must be a PipelineConfig, "
                                          f"not {config!r}"))
@@ -91,6 +93,7 @@ class BoardCore(wiring.Component):
         self._coeff_depth = check_int(self, "coeff_fifo_depth", coeff_fifo_depth, 2)
         self._lanes = lanes
         self._primitive = bank_primitive
+        self._mult = mult_primitive
         self._tx_bytes = check_int(self, "tx_fifo_bytes", tx_fifo_bytes, 64)
         self._t_bits = check_int(self, "t_bits", t_bits, 24, 32)
         super().__init__({
@@ -151,7 +154,8 @@ class BoardCore(wiring.Component):
         wiring.connect(m, dec.o_stream, clamp.i_stream)
         m.submodules.pipeline = pipe = EventPipeline(cfg, overflow="stall", lanes=self._lanes,
                                                      t_bits=tb,
-                                                     bank_primitive=self._primitive)
+                                                     bank_primitive=self._primitive,
+                                                     mult_primitive=self._mult)
         wiring.connect(m, clamp.o_stream, pipe.i_stream)
 
         # ---- host link
