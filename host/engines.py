@@ -101,5 +101,12 @@ class RtlEngine:
         return self._impl.process(win, omega_cam, t_origin_us=t_origin_us,
                                   omega_seed=omega_seed)
 
+    def run_words(self, blocks, omega_for, *, max_windows: int | None = None,
+                  keep_events: bool = False, stats=None):
+        """RAW EVT 3.0 words through the RTL's own decoder:
+        :meth:`evcollide.sim.engine.RtlEngine.run_words`."""
+        return self._impl.run_words(blocks, omega_for, max_windows=max_windows,
+                                    keep_events=keep_events, stats=stats)
+
     def close(self) -> None:
         self._impl.close()

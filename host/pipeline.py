@@ -4,6 +4,15 @@ The runner owns what every engine shares: the camera model, the angular velocity
 window (IMU, constant ``--gyro``, or none), windowing, clustering of the mask into detections,
 and the counts of the summary. An engine only turns one window of events into images and a
 mask (:class:`WindowOutput`).
+
+One exception: ``--engine rtl`` on a RAW EVT 3.0 recording (``rec.format == "evt3"``, no
+host-side event filter, no ``chunks`` given) feeds the file's words through the RTL's own
+EVT 3.0 decoder and time clamp (the board's front end; :meth:`evcollide.sim.engine.RtlEngine.
+run_words`): the windows are then the RTL's (window 0 starts at the first event the clamp
+passes on, which is the host windowing's origin too unless a TIME_LOW steps back before the
+first chunk's earliest event), events whose time steps back are raised to the latest time
+(counted ``time_raised``) where the host sorts them into place, and events outside the frame
+are dropped (counted ``out_of_sensor``) where the host refuses the file.
 """
 
 from __future__ import annotations
@@ -164,6 +173,14 @@ def make_engine(name: str, params: AlgorithmParams, camera: Camera, warp: str):
     raise InputError.option("--engine", f"must be one of {', '.join(ENGINES)}, not {name!r}")
 
 
+def _clustered(out: WindowOutput, params: AlgorithmParams, cfg: RunConfig) -> WindowOutput:
+    """``out`` with its detections: the clusters of its mask."""
+    out.detections = cluster_mask(out.mask, eps=params.eps, min_samples=params.min_samples,
+                                  min_extent=params.min_extent, method=cfg.cluster_method,
+                                  scale=params.binning)
+    return out
+
+
 def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
         stats: WindowStats | None = None, chunks=None, keep_events: bool = False
         ) -> Iterator[WindowOutput]:
@@ -177,6 +194,13 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
                                 "FILE or --intrinsics fx,fy,cx,cy, or --warp seed|none")
     engine = make_engine(cfg.engine, params, camera, cfg.warp)
     stats = stats if stats is not None else WindowStats()
+    if (cfg.engine == "rtl" and chunks is None and cfg.event_filter is None
+            and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")):
+        for out in engine.run_words(rec.words(), omega.camera_omega,
+                                    max_windows=cfg.max_windows, keep_events=keep_events,
+                                    stats=stats):
+            yield _clustered(out, params, cfg)
+        return
     src = chunks if chunks is not None else rec.chunks()
     src = frame_checked(src, camera.width, camera.height, rec.where)
     t_origin = None
@@ -201,11 +225,8 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
         om = omega.camera_omega(win.t_start_us, win.t_end_us)
         seed = omega.seed_omega(win.t_start_us, win.t_end_us) if cfg.warp == "seed" else None
         out = engine.process(win, om, t_origin_us=t_origin, omega_seed=seed)
-        scale = params.binning
-        out.detections = cluster_mask(out.mask, eps=params.eps, min_samples=params.min_samples,
-                                      min_extent=params.min_extent, method=cfg.cluster_method,
-                                      scale=scale)
         out.omega = om
+        _clustered(out, params, cfg)
         if cfg.event_filter is not None:
             out.extra["filtered_out"] = int(raw_events.shape[0]) - int(win.events.shape[0])
         if keep_events:

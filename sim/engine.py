@@ -20,6 +20,19 @@ window took, from the clock after the previous window's close to its own close),
 
 Windows must come in order from window 0 (as :func:`evcollide.host.pipeline.run` gives them);
 a window 0 again restarts the simulation with a reset.
+
+RAW EVT 3.0 recordings take the sensor-native path instead (:meth:`RtlEngine.run_words`,
+chosen by :func:`evcollide.host.pipeline.run`): the file's words go as they are through the
+board's EVT 3.0 decoder and time clamp in front of the pipeline
+(:class:`~evcollide.sim.evt3_session.Evt3Session`), the windows are the RTL's own (window 0
+starts at the first event the clamp passes on), and the host only queues each window's
+coefficient set and collects it. Such a window's ``events`` is the RTL's ``events_in`` (what
+the decoder delivered into it) and ``extra`` holds, besides the fields above, the front end's
+counters for the window (differences of the board's cumulative counters, read when the
+window's mask left, so through the window's closing word): ``decoded_events`` (single and
+vector events), ``evt3_<name>`` for every decoder counter (``words`` counts the host's closing
+TIME_HIGH words after the file's end too, given in ``closing_words``), ``time_raised`` and
+``out_of_sensor`` (the clamp's).
 """
 
 from __future__ import annotations
@@ -59,6 +72,7 @@ class RtlEngine:
         self._log = log if log is not None else (
             lambda m: print(m, file=sys.stderr, flush=True))
         self._session = None
+        self._words_session = None
         self._prev_close = -1
 
     def coeffs(self, omega_cam: np.ndarray):
@@ -75,6 +89,16 @@ class RtlEngine:
         else:
             self._session.reset()
         self._prev_close = -1
+
+    def _extra(self, r, prev_close: int) -> dict:
+        st = r.status
+        return {"dropped_out_of_frame": int(st["out_of_frame"]),
+                "saturated": int(st["saturated"]), "k_fx": int(st["k_fx"]),
+                "mask_pixels": int(st["mask_pixels"]), "overflow": int(st["overflow"]),
+                "stalls": int(st["stalls"]),
+                "cycles": int(r.close_cycle - prev_close),
+                "close_to_mask_cycles": int(r.done_cycle - r.close_cycle),
+                "stall_cycles": int(r.stall_cycles)}
 
     def process(self, win, omega_cam: np.ndarray, *, t_origin_us: int = 0,
                 omega_seed: np.ndarray | None = None):
@@ -93,13 +117,7 @@ class RtlEngine:
         except (RuntimeError, ToolchainError) as e:
             raise InputError(f"rtl engine: window {win.index}: {e}".splitlines()[0]) from None
         st = r.status
-        extra = {"dropped_out_of_frame": int(st["out_of_frame"]),
-                 "saturated": int(st["saturated"]), "k_fx": int(st["k_fx"]),
-                 "mask_pixels": int(st["mask_pixels"]), "overflow": int(st["overflow"]),
-                 "stalls": int(st["stalls"]),
-                 "cycles": int(r.close_cycle - self._prev_close),
-                 "close_to_mask_cycles": int(r.done_cycle - r.close_cycle),
-                 "stall_cycles": int(r.stall_cycles)}
+        extra = self._extra(r, self._prev_close)
         self._prev_close = r.close_cycle
         n = int(win.events.shape[0])
         return WindowOutput(
@@ -107,11 +125,72 @@ class RtlEngine:
             events_in_frame=n - int(st["out_of_frame"]), count=r.count, time_sum=r.time_sum,
             score_mask=r.score_mask, mask=r.mask, extra=extra)
 
+    def run_words(self, blocks, omega_for, *, max_windows: int | None = None,
+                  keep_events: bool = False, stats=None):
+        """Yield a :class:`~evcollide.host.pipeline.WindowOutput` per window of the EVT 3.0
+        word stream ``blocks`` (uint16 arrays in stream order) through the RTL's decoder (see
+        the module docstring). ``omega_for(t_start_us, t_end_us)``: the window's angular
+        velocity (rad/s, camera frame), from which its coefficient set is quantised as in
+        :meth:`process`; ``out.omega`` holds it. ``keep_events``: ``raw_events`` = the events
+        the decoder delivered into the window. ``stats`` (a WindowStats): ``events``,
+        ``windows``, ``t_origin_us`` and, in ``extra``, ``time_raised`` / ``out_of_sensor``
+        totals. InputError for a toolchain failure or an RTL that does not finish."""
+        from evcollide.host.pipeline import WindowOutput
+        from .evt3_session import Evt3Session
+        if self._words_session is None:
+            try:
+                self._words_session = Evt3Session(self.config, log=self._log)
+            except ToolchainError as e:
+                raise InputError(f"rtl engine: {e}".splitlines()[0]) from None
+        omegas = {}
+
+        def coeffs_for(k, t_start, t_end):
+            omegas[k] = np.asarray(omega_for(t_start, t_end), dtype=np.float64)
+            return self.coeffs(omegas[k])
+
+        prev_close = -1
+        it = self._words_session.windows(blocks, coeffs_for, max_windows=max_windows)
+        while True:
+            try:
+                w = next(it)
+            except StopIteration:
+                return
+            except ValueError as e:
+                raise InputError(f"rtl engine: {e}") from None
+            except (RuntimeError, ToolchainError) as e:
+                raise InputError(f"rtl engine: {e}".splitlines()[0]) from None
+            r = w.rtl
+            extra = self._extra(r, prev_close)
+            prev_close = r.close_cycle
+            c = w.counters
+            extra["decoded_events"] = int(c["single_events"] + c["vector_events"])
+            extra.update({f"evt3_{name}": int(v) for name, v in c.items()
+                          if name not in ("time_raised", "out_of_sensor")})
+            extra["time_raised"] = int(c["time_raised"])
+            extra["out_of_sensor"] = int(c["out_of_sensor"])
+            extra["closing_words"] = int(w.closing_words)
+            n = int(r.status["events_in"])
+            if stats is not None:
+                if stats.t_origin_us is None:
+                    stats.t_origin_us = int(w.t_start_us)
+                stats.events += n
+                stats.windows += 1
+                for name in ("time_raised", "out_of_sensor"):
+                    stats.extra[name] = int(stats.extra.get(name, 0)) + extra[name]
+            yield WindowOutput(
+                index=w.index, t_start_us=w.t_start_us, t_end_us=w.t_end_us, events=n,
+                events_in_frame=n - int(r.status["out_of_frame"]), count=r.count,
+                time_sum=r.time_sum, score_mask=r.score_mask, mask=r.mask,
+                omega=omegas.pop(w.index), extra=extra,
+                raw_events=w.delivered if keep_events else None)
+
     def close(self) -> None:
-        """End the simulation process (also done when the engine is collected)."""
-        if self._session is not None:
-            self._session.close()
-            self._session = None
+        """End the simulation processes (also done when the engine is collected)."""
+        for name in ("_session", "_words_session"):
+            s = getattr(self, name, None)
+            if s is not None:
+                s.close()
+                setattr(self, name, None)
 
     def __del__(self):
         try:

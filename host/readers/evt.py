@@ -430,7 +430,7 @@ class RawRecording(Recording):
     ``fmt`` ("evt2" / "evt3") overrides the header's format; a file without a header needs it.
     Frame size from the header (None where it has none). After a full pass of ``chunks()``,
     ``counters`` holds the decoder's :class:`DecodeCounters` for the whole file and
-    ``bytes_read`` the bytes read so far."""
+    ``bytes_read`` the bytes read so far. :meth:`words` gives the undecoded words."""
 
     origin_kind = "byte"
     block_bytes = 1 << 22
@@ -450,6 +450,21 @@ class RawRecording(Recording):
         self.word = np.dtype("<u4") if name == "evt2" else np.dtype("<u2")
         self.counters = DecodeCounters()
         self.bytes_read = 0
+
+    def words(self) -> Iterator[np.ndarray]:
+        """The file's data words as they are, in file order: read-only arrays of
+        ``block_bytes`` / word size words (the last one shorter; uint16 little-endian values
+        for EVT 3.0, uint32 for EVT 2.0), from ``header.data_offset`` on. Bytes at the end too
+        few for a whole word are not given (:meth:`chunks` counts them)."""
+        size = self.word.itemsize
+        block_words = max(1, self.block_bytes // size)
+        with open(self.path, "rb") as f:
+            f.seek(self.header.data_offset)
+            while True:
+                buf = f.read(block_words * size)
+                if len(buf) < size:
+                    break
+                yield np.frombuffer(buf, dtype=self.word, count=len(buf) // size)
 
     def chunks(self, chunk_events: int = DEFAULT_CHUNK_EVENTS) -> Iterator[EventChunk]:
         if chunk_events < 1:

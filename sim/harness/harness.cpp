@@ -26,6 +26,11 @@
 //   u64 cell_seq, u64 bit_seq                            probe counts since the last reset
 //   u64 addr_errors                                      cells whose address was not
 //                                                        (cell index mod PIXELS): out of step
+//   HAS_FRONT_END builds only (the EVT 3.0 word-input top, evcollide.sim.evt3_top; the input
+//   items are then 16-bit words):
+//   u64 n_ev,   n_ev   x EVENT_NW words                  events the time clamp passed on
+//   u64 n_snap, n_snap x COUNTERS_NW words               the counters port on the clock of
+//                                                        each MASK_PIXELS output word
 // Clock model: inputs are set, the model settles with clk low (ready/valid/probes sampled:
 // a transfer happens on this edge iff valid & ready), then the rising edge. Cycle 0 is the
 // first clock after reset. stall_cycles counts clocks with an input item valid and not ready.
@@ -40,6 +45,10 @@
 #include "Vtop.h"
 #include "verilated.h"
 #include "harness_config.h"
+
+#ifndef HAS_FRONT_END
+#define HAS_FRONT_END 0
+#endif
 
 // Verilator mangles a double underscore in a port name ("__" -> "___05F").
 #define I_STREAM_PAYLOAD i_stream___05Fpayload
@@ -58,6 +67,10 @@ static const int COEFF_NW = NW(COEFF_BITS);
 static const int OUT_NW = NW(OUT_BITS);
 #if HAS_PROBES
 static const int CELL_NW = NW(CELL_BITS);
+#endif
+#if HAS_FRONT_END
+static const int EVENT_NW = NW(EVENT_BITS);
+static const int COUNTERS_NW = NW(COUNTERS_BITS);
 #endif
 
 // ---- port access: one overload per Verilator port type ----------------------------------
@@ -117,6 +130,10 @@ int main(int argc, char** argv) {
     uint64_t cell_seq = 0, bit_seq = 0, addr_errors = 0;
     uint32_t score = 0, count_min = 1;
     uint32_t ow[OUT_NW];
+#if HAS_FRONT_END
+    std::vector<uint32_t> fe_ev, fe_snap;
+    uint64_t n_fe_ev = 0, n_fe_snap = 0;
+#endif
 
     auto clock = [&](int rst) {
         top->rst = rst;
@@ -215,8 +232,24 @@ int main(int argc, char** argv) {
                     get(top->O_STREAM_PAYLOAD, ow);
                     out_cyc.push_back(cycle);
                     for (int i = 0; i < OUT_NW; i++) out_w.push_back(ow[i]);
-                    if (((ow[0] >> KIND_LSB) & ((1u << KIND_BITS) - 1)) == KIND_LAST) windows++;
+                    if (((ow[0] >> KIND_LSB) & ((1u << KIND_BITS) - 1)) == KIND_LAST) {
+                        windows++;
+#if HAS_FRONT_END
+                        uint32_t cw[COUNTERS_NW];
+                        get(top->counters, cw);
+                        for (int i = 0; i < COUNTERS_NW; i++) fe_snap.push_back(cw[i]);
+                        n_fe_snap++;
+#endif
+                    }
                 }
+#if HAS_FRONT_END
+                if (top->probe_event_valid) {
+                    uint32_t ew[EVENT_NW];
+                    get(top->probe_event, ew);
+                    for (int i = 0; i < EVENT_NW; i++) fe_ev.push_back(ew[i]);
+                    n_fe_ev++;
+                }
+#endif
 #if HAS_PROBES
                 if (top->probe_cell_valid) {
                     uint32_t cw[CELL_NW];
@@ -282,6 +315,14 @@ int main(int argc, char** argv) {
             w64(cell_seq);
             w64(bit_seq);
             w64(addr_errors);
+#if HAS_FRONT_END
+            w64(n_fe_ev);
+            for (uint32_t v : fe_ev) w32(v);
+            w64(n_fe_snap);
+            for (uint32_t v : fe_snap) w32(v);
+            fe_ev.clear(); fe_snap.clear();
+            n_fe_ev = 0; n_fe_snap = 0;
+#endif
             flush_out();
             out_cyc.clear(); out_w.clear(); in_cyc.clear(); in_wait.clear();
             cell_seq_v.clear(); cell_w.clear(); bit_seq_v.clear();
