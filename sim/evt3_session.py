@@ -141,12 +141,25 @@ class Evt3Session(RtlSession):
         self._front = np.zeros(0, np.uint64)
         self._snaps = np.zeros((0, len(FRONT_END_COUNTERS)), np.uint64)
         self._last_totals = dict.fromkeys(FRONT_END_COUNTERS, 0)
+        self._in_base = 0
 
     def _run(self, target: int, max_cycles: int):
         r = super()._run(target, max_cycles)
         self._front = np.concatenate([self._front, r.front_events])
         self._snaps = np.concatenate([self._snaps, r.counter_snaps])
         return r
+
+    def _item_cycles(self, index: int):
+        # The per-word transfer clocks are kept only from the current window's closing word
+        # on (the next window may start there), so a long recording does not hold 16 bytes a
+        # word since the reset: ``_in_base`` is the stream index of ``_in_cyc[0]``.
+        start, n = self._span[index]
+        self._span[index] = (start - self._in_base, n)
+        out = super()._item_cycles(index)
+        cut = start - self._in_base + n - 1
+        self._in_cyc, self._in_wait = self._in_cyc[cut:], self._in_wait[cut:]
+        self._in_base += cut
+        return out
 
     # ---- feeding -----------------------------------------------------------------------------
     def feed_words(self, index: int, words: np.ndarray, coeffs: WindowCoeffs,
