@@ -9,10 +9,11 @@ One exception: ``--engine rtl`` on a RAW EVT 3.0 recording (``rec.format == "evt
 host-side event filter, no ``chunks`` given) feeds the file's words through the RTL's own
 EVT 3.0 decoder and time clamp (the board's front end; :meth:`evcollide.sim.engine.RtlEngine.
 run_words`): the windows are then the RTL's (window 0 starts at the first event the clamp
-passes on, which is the host windowing's origin too unless a TIME_LOW steps back before the
-first chunk's earliest event), events whose time steps back are raised to the latest time
-(counted ``time_raised``) where the host sorts them into place, and events outside the frame
-are dropped (counted ``out_of_sensor``) where the host refuses the file.
+passes on; the host windowing's origin is the earliest time of the reader's first chunk, the
+same unless an event there is earlier than the first), events whose time steps back are raised
+to the latest time (counted ``time_raised``) where the host sorts them into place, and events
+outside the frame are dropped (counted ``out_of_sensor``) where the host refuses the file
+(docs/cosim.md, "RAW EVT 3.0 through the RTL decoder").
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ decoded by that clock), ``counters`` the difference from the previous window's.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
@@ -117,7 +117,6 @@ class Evt3Window:
     counters: dict
     totals: dict
     closing_words: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class Evt3Session(RtlSession):
