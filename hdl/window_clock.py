@@ -26,14 +26,16 @@ A ``CLOSE`` carries ``window`` (k), ``events_in`` (events that entered window k)
 and ``overflow`` (pulses on ``i_overflow`` during window k: events the top level dropped
 before the WindowClock because its input FIFO was full), all saturating at ``status_bits``.
 
-Timing: two register stages (window decision, then the ``tau`` multiply), one item a clock;
+Timing: two register stages (window decision, then the ``tau`` multiply), one item a clock
+(the decision compares the input time with the window's start and end registers, with the
+end's wrap flag, in parallel);
 latency two clocks from input transfer to output valid; ``ready`` follows the output's
 ``ready`` through both stages (no internal stall). A ``CLOSE`` takes one clock of the input.
 """
 
 from __future__ import annotations
 
-from amaranth.hdl import Module, Mux, Signal
+from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -95,12 +97,21 @@ class WindowClock(wiring.Component):
         a_ok = Signal()
         m.d.comb += [b_ready.eq(~o.valid | o.ready), a_ok.eq(~a_valid | b_ready)]
 
+        # The window [t_start, t_start + W) modulo 2**t_bits is kept as its end t_end and a
+        # wrap flag (the carry of t_start + W), so "late" is two comparisons of the input with
+        # registers side by side rather than a subtraction followed by a comparison (the
+        # board top's critical path); dt's subtraction only feeds a register.
+        t_end = Signal(lay.t_bits)
+        wrapped = Signal()
         diff = Signal(lay.t_bits)
         late = Signal()
         bad_xy = Signal()
+        t_in = i.payload.t
+        in_window = Mux(wrapped, (t_in >= t_start) | (t_in < t_end),
+                        (t_in >= t_start) & (t_in < t_end))
         m.d.comb += [
-            diff.eq(i.payload.t - t_start),
-            late.eq(started & (diff >= W)),
+            diff.eq(t_in - t_start),
+            late.eq(started & ~in_window),
             bad_xy.eq((i.payload.x >= cfg.width) | (i.payload.y >= cfg.height)),
         ]
         is_event = i.payload.kind == InputKind.EVENT
@@ -120,7 +131,8 @@ class WindowClock(wiring.Component):
                 a_item.data.close.invalid.eq(inv_cnt),
                 a_item.data.close.overflow.eq(ovf_cnt),
                 k.eq(sat_add(k, 1)),
-                t_start.eq(t_start + W),
+                t_start.eq(t_end),
+                Cat(t_end, wrapped).eq(t_end + W),
                 ev_cnt.eq(0),
                 inv_cnt.eq(0),
                 ovf_cnt.eq(ovf_inc),
@@ -130,7 +142,8 @@ class WindowClock(wiring.Component):
             with m.If(i.valid & i.ready & is_event):
                 m.d.sync += ev_cnt.eq(sat_add(ev_cnt, 1))
                 with m.If(~started):
-                    m.d.sync += [started.eq(1), t_start.eq(i.payload.t)]
+                    m.d.sync += [started.eq(1), t_start.eq(t_in),
+                                 Cat(t_end, wrapped).eq(t_in + W)]
                 with m.If(bad_xy):
                     m.d.sync += inv_cnt.eq(sat_add(inv_cnt, 1))
                 with m.Else():

@@ -135,6 +135,13 @@ def test_timestamp_wrap_and_window_edges():
     # The tau of dt = W - 1 is the largest, below 2**T.
     taus = [g_[1][3] for g_ in got if g_[0] == "event"]
     assert max(taus) == CFG.tau_max < 1 << CFG.time_bits
+    # A window ending exactly at 2**32 (its end register wraps to 0) and one starting at 0.
+    t0 = (1 << 32) - W
+    t = np.array([t0, t0 + W - 1, t0 + W, t0 + 2 * W - 1, t0 + 2 * W], dtype=np.int64)
+    x, y = np.arange(len(t)) % CFG.width, np.arange(len(t)) % CFG.height
+    exp = expected_items(t, x, y, t0 + 3 * W)
+    got = run_clock(build_items(t, x, y, rng, t0 + 3 * W, ticks=False), n_out=len(exp))
+    compare(got, exp)
 
 
 def test_tick_closes_without_event_and_overflow_counted():
