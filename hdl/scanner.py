@@ -31,7 +31,7 @@ record is taken on that clock), so consecutive windows scan with no bubble; ``K`
 from __future__ import annotations
 
 from amaranth.hdl import Module, Mux, Signal, signed, unsigned
-from amaranth.lib import data, enum, stream, wiring
+from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from evcollide.golden.config import PipelineConfig
@@ -43,11 +43,6 @@ from .layouts import ScoreMode, layouts
 from .streams import StreamFIFO
 
 __all__ = ["Scanner"]
-
-
-class _ScanState(enum.Enum, shape=1):
-    IDLE = 0
-    SCAN = 1
 
 
 class Scanner(wiring.Component):
@@ -83,23 +78,27 @@ class Scanner(wiring.Component):
         cfg, lay = self._config, self._lay
         P = cfg.pixels
         F = cfg.frac_bits
-        state = Signal(_ScanState)
         addr = Signal(lay.addr_bits)
         bank = Signal()
         k_fx = Signal(signed(lay.k_bits))
         mode = Signal(ScoreMode)
         cmin = Signal(lay.count_bits)
         ii, oi = self.i_info, self.o_info
-        m.d.comb += self.scanning.eq(state == _ScanState.SCAN)
 
         # ---- issue --------------------------------------------------------------------------
         depth = self.FIFO_DEPTH
         m.submodules.bits = bits = StreamFIFO(1, depth)
         reserved = Signal(range(depth + 1))
         issue = Signal()
-        last = addr == P - 1
+        # Flip-flops, not compares, decide an issue: "room" = reserved < depth and "last" =
+        # addr == P - 1 are kept as registers updated with their counters, so the Scanner's
+        # window hand-off (issue & last -> ready to the Accumulator) is two LUTs deep.
+        room = Signal(init=1)
+        last = Signal(init=P == 1)
+        scanning = Signal()    # a window's scan is under way
+        m.d.comb += self.scanning.eq(scanning)
         m.d.comb += [
-            issue.eq((state == _ScanState.SCAN) & (reserved < depth)),
+            issue.eq(scanning & room),
             self.scan.addr.eq(addr),
             self.scan.bank.eq(bank),
         ]
@@ -112,12 +111,12 @@ class Scanner(wiring.Component):
             self.scan.done.eq(issue & last),
         ]
         with m.If(issue):
-            m.d.sync += addr.eq(addr + 1)
+            m.d.sync += [addr.eq(addr + 1), last.eq(addr + 1 == P - 1)]
             with m.If(last):
-                m.d.sync += state.eq(_ScanState.IDLE)
+                m.d.sync += scanning.eq(0)
 
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
-        free = (state == _ScanState.IDLE) | (issue & last)
+        free = ~scanning | (issue & last)
         m.d.comb += [
             oi.valid.eq(free & ii.valid),
             oi.payload.eq(ii.payload),
@@ -125,15 +124,17 @@ class Scanner(wiring.Component):
         ]
         with m.If(ii.valid & ii.ready & ~ii.payload.empty):
             m.d.sync += [
-                state.eq(_ScanState.SCAN),
+                scanning.eq(1),
                 addr.eq(0),
+                last.eq(P == 1),
                 bank.eq(ii.payload.bank),
                 k_fx.eq(ii.payload.k_fx),
                 mode.eq(self.score),
                 cmin.eq(self.count_min),
             ]
         out_xfer = self.o_stream.valid & self.o_stream.ready
-        m.d.sync += reserved.eq(reserved + issue.as_unsigned() - out_xfer.as_unsigned())
+        reserved_next = reserved + issue.as_unsigned() - out_xfer.as_unsigned()
+        m.d.sync += [reserved.eq(reserved_next), room.eq(reserved_next < depth)]
 
         # ---- returning data: product, decision ----------------------------------------------
         # The window's K, mode and count_min travel with each read (the next window's scan may
