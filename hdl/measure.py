@@ -241,7 +241,7 @@ def make_block(name: str, config: PipelineConfig, bank_primitive: str = "dp16kd"
         "accumulator": lambda: Accumulator(config, bank_primitive=bank_primitive),
         "morphology": lambda: MorphologyChain(config),
         "mean": lambda: MeanUnit(config),
-        "scanner": lambda: Scanner(config),
+        "scanner": lambda: Scanner(config, mult_primitive=mult_primitive),
         "warp": lambda: WarpUnit(config, mult_primitive=mult_primitive),
         "mask_output": lambda: MaskOutput(config),
         "pipeline": lambda: EventPipeline(config, bank_primitive=bank_primitive,

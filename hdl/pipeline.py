@@ -129,7 +129,7 @@ class EventPipeline(wiring.Component):
                                              poison_collisions=self._poison,
                                              bank_primitive=self._primitive)
         m.submodules.mean = mean = MeanUnit(cfg, tb)
-        m.submodules.scanner = scanner = Scanner(cfg, tb)
+        m.submodules.scanner = scanner = Scanner(cfg, tb, mult_primitive=self._mult)
         m.submodules.status_fifo = status_fifo = StreamFIFO(self._lay.window_info, 4)
         m.submodules.morph = morph = MorphologyChain(cfg)
         m.submodules.out = out = MaskOutput(cfg, tb)

@@ -19,11 +19,12 @@ status only. Otherwise ``pixels`` addresses are issued on the scan port, each re
 cell one clock later, and ``done`` pulses with the last clear (the bank is clean from the next
 clock, so the Accumulator may swap into it).
 
-Timing: reads are issued one a clock while credits last: the bit FIFO (``8`` entries) plus the
-reads in flight (bank latency 4, then one product register before the FIFO) never exceed its
-depth, so ``o_stream`` backpressure stops the issue of reads (never corrupts or drops) and
-a sink that keeps up sees one bit a clock. Latency from the record's transfer to the first bit:
-6 clocks. The next window's scan starts on the clock after the last read of this one (its
+Timing: reads are issued one a clock while credits last: the bit FIFO (``12`` entries) plus the
+reads in flight (bank latency 4, a register for the arriving cell, then the product register
+before the FIFO) never exceed its depth, so ``o_stream`` backpressure stops the issue of reads
+(never corrupts or drops) and a sink that keeps up sees one bit a clock. Latency from the
+record's transfer to the first bit: 7 clocks. Parameter ``mult_primitive``
+(:data:`.dsp.MULT_PRIMITIVES`): the ``count * K`` product as fabric or as a MULT18X18D. The next window's scan starts on the clock after the last read of this one (its
 record is taken on that clock), so consecutive windows scan with no bubble; ``K``, the mode and
 ``count_min`` travel with each read, so the reads still in flight keep their window's values.
 """
@@ -39,6 +40,7 @@ from evcollide.golden.config import PipelineConfig
 from .accumulator import ScanPort
 from .bank import BANK_LATENCY
 from .checks import reject
+from .dsp import check_mult_primitive, registered_product
 from .layouts import ScoreMode, layouts
 from .streams import StreamFIFO
 
@@ -54,12 +56,13 @@ class Scanner(wiring.Component):
     ``count_min`` (``In(C bits)``), ``scanning`` (status).
     """
 
-    FIFO_DEPTH = 8
+    FIFO_DEPTH = 12
 
-    def __init__(self, config: PipelineConfig, t_bits: int = 32):
+    def __init__(self, config: PipelineConfig, t_bits: int = 32, mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"Scanner config must be a PipelineConfig, "
                                          f"not {config!r}"))
+        self._mult = check_mult_primitive(self, mult_primitive)
         self._config = config
         self._lay = layouts(config, t_bits)
         lay = self._lay
@@ -148,19 +151,31 @@ class Scanner(wiring.Component):
             m.d.sync += b.eq(a)
         arrive = line[-1]
         cell = self.scan.data
+        # The cell is registered as it arrives (the bank's data comes through the
+        # Accumulator's bank select, from EBRs across the die), then count * K is one
+        # registered product (a MULT18X18D with its output register on the board): neither
+        # route shares a clock with the multiplier.
+        q = {"valid": Signal(), "count": Signal(lay.count_bits, reset_less=True),
+             "tsum": Signal(lay.tsum_bits, reset_less=True),
+             "k_fx": Signal(signed(lay.k_bits), reset_less=True),
+             "mode": Signal(ScoreMode, reset_less=True),
+             "cmin": Signal(lay.count_bits, reset_less=True)}
+        m.d.sync += [q["valid"].eq(arrive.valid), q["count"].eq(cell.count),
+                     q["tsum"].eq(cell.tsum), q["k_fx"].eq(arrive.k_fx),
+                     q["mode"].eq(arrive.mode), q["cmin"].eq(arrive.cmin)]
         p_valid = Signal()
-        p_count = Signal(lay.count_bits)
-        p_tsh = Signal(lay.tsum_bits + F)
-        p_prod = Signal(signed(cfg.widths()["count_times_K"][0]))
-        p_mode = Signal(ScoreMode)
-        p_cmin = Signal(lay.count_bits)
+        p_count = Signal(lay.count_bits, reset_less=True)
+        p_tsh = Signal(lay.tsum_bits + F, reset_less=True)
+        p_prod = registered_product(m, "p_prod", q["count"], q["k_fx"],
+                                    signed(cfg.widths()["count_times_K"][0]), self._mult)
+        p_mode = Signal(ScoreMode, reset_less=True)
+        p_cmin = Signal(lay.count_bits, reset_less=True)
         m.d.sync += [
-            p_valid.eq(arrive.valid),
-            p_count.eq(cell.count),
-            p_tsh.eq(cell.tsum << F),
-            p_prod.eq(cell.count * arrive.k_fx),
-            p_mode.eq(arrive.mode),
-            p_cmin.eq(arrive.cmin),
+            p_valid.eq(q["valid"]),
+            p_count.eq(q["count"]),
+            p_tsh.eq(q["tsum"] << F),
+            p_mode.eq(q["mode"]),
+            p_cmin.eq(q["cmin"]),
         ]
         t_ok = (p_count != 0) & (p_tsh > p_prod)
         c_ok = p_count >= p_cmin

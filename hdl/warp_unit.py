@@ -49,7 +49,7 @@ the window after. Each window, empty ones included, consumes exactly one set.
 
 from __future__ import annotations
 
-from amaranth.hdl import ClockSignal, Const, Instance, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -57,48 +57,11 @@ from evcollide.golden.config import COEFF_NAMES, PipelineConfig
 from evcollide.golden.model import WarpUnit as GoldenWarp
 
 from .checks import reject
+from .dsp import MULT_PRIMITIVES, check_mult_primitive, registered_product
 from .layouts import ItemKind, layouts
 from .streams import StreamFIFO, sat_add
 
 __all__ = ["MULT_PRIMITIVES", "WarpUnit"]
-
-#: How a product stage is built: ``"fabric"`` (``a * b`` into a register; Yosys maps the
-#: multiply to a combinational MULT18X18D followed by fabric flip-flops; portable, simulates)
-#: or ``"mult18x18d"`` (ECP5 board tops: every product whose operands fit 18 x 18 is a
-#: ``MULT18X18D`` instance whose own output register is the stage register).
-MULT_PRIMITIVES = ("fabric", "mult18x18d")
-
-
-def _mult18x18d(m, name: str, a, b, p) -> None:
-    """``p`` (a ``signed(36)`` signal) <= ``a * b`` one clock later, in one ECP5 MULT18X18D
-    with its output register (``REG_OUTPUT_CLK = CLK0``, no input or pipeline register):
-    the multiplier's 3.9 ns lie between the operand flip-flops' route and the DSP's own
-    register, so no fabric route follows the multiplier. Operands of at most 18 bits as
-    signed values (unsigned ones at most 17), extended to 18 bits and multiplied signed."""
-    a18 = Signal(signed(18), name=f"{name}_a")
-    b18 = Signal(signed(18), name=f"{name}_b")
-    m.d.comb += [a18.eq(a), b18.eq(b)]
-    ports = {}
-    for k in range(18):
-        ports[f"i_A{k}"] = a18[k]
-        ports[f"i_B{k}"] = b18[k]
-        ports[f"i_C{k}"] = 0
-    for k in range(36):
-        ports[f"o_P{k}"] = p[k]
-    for k in range(4):
-        ports[f"i_CLK{k}"] = ClockSignal() if k == 0 else 0
-        ports[f"i_CE{k}"] = 1 if k == 0 else 0
-        ports[f"i_RST{k}"] = 0
-    m.submodules[name] = Instance(
-        "MULT18X18D",
-        p_REG_INPUTA_CLK="NONE", p_REG_INPUTB_CLK="NONE", p_REG_INPUTC_CLK="NONE",
-        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
-        p_REG_OUTPUT_RST="RST0", p_GSR="DISABLED", p_RESETMODE="SYNC",
-        p_MULT_BYPASS="DISABLED", p_SOURCEB_MODE="B_SHIFT", p_CAS_MATCH_REG="FALSE",
-        p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED",
-        p_CLK3_DIV="ENABLED", p_HIGHSPEED_CLK="NONE",
-        i_SIGNEDA=1, i_SIGNEDB=1, i_SOURCEA=0, i_SOURCEB=0, **ports)
-
 
 def _const_mul(v, c: int):
     """``v * c`` for a small integer constant ``c`` as shifts and adds (no multiplier)."""
@@ -200,11 +163,7 @@ class WarpUnit(wiring.Component):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"WarpUnit config must be a PipelineConfig, "
                                          f"not {config!r}"))
-        if mult_primitive not in MULT_PRIMITIVES:
-            raise reject(self, ValueError(f"WarpUnit mult_primitive must be one of "
-                                          f"{', '.join(MULT_PRIMITIVES)}, not "
-                                          f"{mult_primitive!r}"))
-        self._mult = mult_primitive
+        self._mult = check_mult_primitive(self, mult_primitive)
         self._config = config
         self._lay = layouts(config, t_bits)
         self._plan = _plan(config)
@@ -292,11 +251,8 @@ class WarpUnit(wiring.Component):
             fabric, dsp = {}, {}
             for name, (a, b, shape) in parts.items():
                 if self._mult == "mult18x18d" and eff(a) <= _DSP and eff(b) <= _DSP:
-                    p = Signal(signed(36), name=f"s{n_stage[0] + 1}_{name}_p")
-                    _mult18x18d(m, f"s{n_stage[0] + 1}_{name}_dsp", a, b, p)
-                    r = Signal(shape, name=f"s{n_stage[0] + 1}_{name}")
-                    m.d.comb += r.eq(p)
-                    dsp[name] = r
+                    dsp[name] = registered_product(m, f"s{n_stage[0] + 1}_{name}", a, b, shape,
+                                                   self._mult)
                 else:
                     fabric[name] = (a * b, shape)
             st = stage(st, fabric, drop=drop, registered=dsp)

@@ -257,8 +257,8 @@ class MULT18X18DModel(Elaboratable):
         a = Mux(k["i_SIGNEDA"], a.as_signed(), a.as_unsigned())
         b = Mux(k["i_SIGNEDB"], b.as_signed(), b.as_unsigned())
         p = Cat(*(k[f"o_P{i}"] for i in range(36)))
-        with m.If(k["i_CE0"]):
-            m.d.sync += p.eq(a.as_signed() * b.as_signed())
+        assert k["i_CE0"] == 1 and k["i_RST0"] == 0, "the output register runs every clock"
+        m.d.sync += p.eq(a.as_signed() * b.as_signed())
         return m
 
 
@@ -267,9 +267,9 @@ def test_mult18x18d_products_equal_golden(monkeypatch, order, centre):
     # The board's warp (every product that fits 18 x 18 a MULT18X18D instance with its output
     # register, hdl/warp_unit.py) with a behavioural model of the primitive: same results and
     # latency as the fabric products, with stalls on both sides.
-    import evcollide.hdl.warp_unit as wu
+    import evcollide.hdl.dsp as dsp
     made = []
-    monkeypatch.setattr(wu, "Instance", lambda *a, **k: made.append(a) or MULT18X18DModel(*a, **k))
+    monkeypatch.setattr(dsp, "Instance", lambda *a, **k: made.append(a) or MULT18X18DModel(*a, **k))
     w = 10_000
     cfg = PipelineConfig(width=16, height=12, window_us=w,
                          warp_origin_us=w // 2 if centre else 0,

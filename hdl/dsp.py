@@ -1,0 +1,83 @@
+"""Registered products: ``a * b`` one clock later, portable or as an ECP5 MULT18X18D.
+
+:func:`registered_product` is the one place a pipeline stage multiplies two signals. With
+``primitive="fabric"`` it is ``a * b`` into a flip-flop register (Yosys maps the multiply to a
+combinational MULT18X18D, so the path is register -> route -> 3.9 ns multiplier -> route ->
+register: in the full ULX3S top those two routes made the WarpUnit's products and the Scanner's
+threshold product the critical paths). With ``primitive="mult18x18d"`` (the board tops) the
+product is a ``MULT18X18D`` instance whose own output register (``REG_OUTPUT_CLK = CLK0``) is the
+stage register: no route follows the multiplier. Same value, same latency either way; the
+tests simulate the instance with a behavioural model (tests/test_hdl_warp_unit.py).
+
+Operands must fit the DSP: at most 18 bits as signed values (unsigned ones at most 17). The
+output register is free-running (clock enable high, no reset): the stage that uses it must
+treat its product as data, qualified by a valid flag of its own.
+"""
+
+from __future__ import annotations
+
+from amaranth.hdl import ClockSignal, Instance, Signal, signed
+
+from .checks import reject
+
+__all__ = ["MULT_PRIMITIVES", "DSP_OPERAND_BITS", "check_mult_primitive", "registered_product"]
+
+#: How a product is built: ``"fabric"`` (portable, simulates) or ``"mult18x18d"`` (ECP5).
+MULT_PRIMITIVES = ("fabric", "mult18x18d")
+#: Widest operand (as a signed value) one MULT18X18D takes.
+DSP_OPERAND_BITS = 18
+
+
+def check_mult_primitive(owner, primitive: str) -> str:
+    """``primitive`` if it is one of :data:`MULT_PRIMITIVES`, else ValueError naming ``owner``."""
+    if primitive not in MULT_PRIMITIVES:
+        raise reject(owner, ValueError(f"{type(owner).__name__} mult_primitive must be one of "
+                                       f"{', '.join(MULT_PRIMITIVES)}, not {primitive!r}"))
+    return primitive
+
+
+def _operand_bits(v) -> int:
+    return len(v) + (0 if v.shape().signed else 1)
+
+
+def _mult18x18d(m, name: str, a, b, p) -> None:
+    """``p`` (``signed(36)``) <= ``a * b``, in one MULT18X18D with only its output register in
+    use; the operands are extended to 18 bits and multiplied as signed values."""
+    a18 = Signal(signed(18), name=f"{name}_a")
+    b18 = Signal(signed(18), name=f"{name}_b")
+    m.d.comb += [a18.eq(a), b18.eq(b)]
+    ports = {}
+    for k in range(18):
+        ports[f"i_A{k}"] = a18[k]
+        ports[f"i_B{k}"] = b18[k]
+    for k in range(36):
+        ports[f"o_P{k}"] = p[k]
+    # CLK1..3, CE1..3, RST1..3, C and the cascade inputs (SRIA/SRIB: no fabric route reaches
+    # them) are left open: only CLK0 / CE0 / RST0 are used.
+    m.submodules[name] = Instance(
+        "MULT18X18D",
+        p_REG_INPUTA_CLK="NONE", p_REG_INPUTB_CLK="NONE", p_REG_INPUTC_CLK="NONE",
+        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
+        p_REG_OUTPUT_RST="RST0", p_GSR="DISABLED", p_RESETMODE="SYNC",
+        p_MULT_BYPASS="DISABLED", p_SOURCEB_MODE="B_SHIFT", p_CAS_MATCH_REG="FALSE",
+        p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED",
+        p_CLK3_DIV="ENABLED", p_HIGHSPEED_CLK="NONE",
+        i_CLK0=ClockSignal(), i_CE0=1, i_RST0=0,
+        i_SIGNEDA=1, i_SIGNEDB=1, i_SOURCEA=0, i_SOURCEB=0, **ports)
+
+
+def registered_product(m, name: str, a, b, shape, primitive: str = "fabric"):
+    """A signal of ``shape`` holding ``a * b`` of the previous clock (see the module
+    docstring). ``shape`` must hold the product exactly (it is extended or truncated from the
+    DSP's 36 bits)."""
+    r = Signal(shape, name=name, reset_less=True)
+    if primitive == "mult18x18d":
+        if max(_operand_bits(a), _operand_bits(b)) > DSP_OPERAND_BITS:
+            raise ValueError(f"{name}: operands of {len(a)} and {len(b)} bits do not fit one "
+                             f"MULT18X18D")
+        p = Signal(signed(36), name=f"{name}_p")
+        _mult18x18d(m, f"{name}_dsp", a, b, p)
+        m.d.comb += r.eq(p)
+    else:
+        m.d.sync += r.eq(a * b)
+    return r
