@@ -304,7 +304,10 @@ class WarpUnit(wiring.Component):
         }), depth)
         m.submodules.side_fifo = side_fifo = StreamFIFO(lay.warp_item, side_depth)
 
-        credit = reserved < depth
+        # credit = reserved < depth, kept as a flip-flop (the compare on the counter sat at the
+        # head of the pipeline's longest path, through this ready into the WindowClock): the
+        # next value is one of three compares of the counter, chosen by the clock's net change.
+        credit = Signal(init=1)
         coeff_ok = loaded.bit_select(cur, 1)
         close_ok = ~hold_valid & (side_fifo.level < side_depth)
         m.d.comb += [
@@ -502,4 +505,8 @@ class WarpUnit(wiring.Component):
             ]
         leave = (o.valid & o.ready).as_unsigned() + drop.as_unsigned()
         m.d.sync += reserved.eq(reserved + take.as_unsigned() - leave)
+        # reserved + take - leave < depth; reserved <= depth always (take needs credit).
+        grow = take & (leave == 0)
+        same = Mux(take, leave == 1, leave == 0)
+        m.d.sync += credit.eq(Mux(grow, reserved < depth - 1, Mux(same, reserved < depth, 1)))
         return m

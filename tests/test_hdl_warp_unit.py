@@ -155,6 +155,16 @@ def test_idles_backpressure_and_late_coefficients():
     check(cfg, wins, got)
 
 
+def test_sink_paused_longer_than_the_pipeline_fills_the_credit():
+    # A full-rate source against a sink paused for up to 120 clocks at a time: the pipeline
+    # plus output FIFO fill to their credit (latency + 4 items) and nothing is lost.
+    cfg = make_config()
+    rng = np.random.default_rng(11)
+    wins = make_windows(cfg, rng, 5, 150, ["real", "extreme"])
+    got, dut = run_warp(cfg, wins, snk=Pacing(0.05, 120, 5))
+    check(cfg, wins, got)
+
+
 def test_window_entirely_out_of_frame():
     cfg = make_config()
     rng = np.random.default_rng(4)
