@@ -20,7 +20,8 @@ from amaranth.hdl import ClockSignal, Instance, Signal, signed
 
 from .checks import reject
 
-__all__ = ["MULT_PRIMITIVES", "DSP_OPERAND_BITS", "check_mult_primitive", "registered_product"]
+__all__ = ["MULT_PRIMITIVES", "DSP_OPERAND_BITS", "check_mult_primitive", "registered_product",
+           "product_of_register"]
 
 #: How a product is built: ``"fabric"`` (portable, simulates) or ``"mult18x18d"`` (ECP5).
 MULT_PRIMITIVES = ("fabric", "mult18x18d")
@@ -40,9 +41,11 @@ def _operand_bits(v) -> int:
     return len(v) + (0 if v.shape().signed else 1)
 
 
-def _mult18x18d(m, name: str, a, b, p) -> None:
+def _mult18x18d(m, name: str, a, b, p, *, a_enable=None) -> None:
     """``p`` (``signed(36)``) <= ``a * b``, in one MULT18X18D with only its output register in
-    use; the operands are extended to 18 bits and multiplied as signed values."""
+    use; the operands are extended to 18 bits and multiplied as signed values. With
+    ``a_enable`` the DSP instead registers A (its input register, loaded where ``a_enable`` is
+    high) and ``p`` is the combinational product of that register and ``b``."""
     a18 = Signal(signed(18), name=f"{name}_a")
     b18 = Signal(signed(18), name=f"{name}_b")
     m.d.comb += [a18.eq(a), b18.eq(b)]
@@ -54,15 +57,18 @@ def _mult18x18d(m, name: str, a, b, p) -> None:
         ports[f"o_P{k}"] = p[k]
     # CLK1..3, CE1..3, RST1..3, C and the cascade inputs (SRIA/SRIB: no fabric route reaches
     # them) are left open: only CLK0 / CE0 / RST0 are used.
+    regs = (dict(p_REG_INPUTA_CLK="CLK0", p_REG_INPUTA_CE="CE0", p_REG_INPUTA_RST="RST0",
+                 p_REG_OUTPUT_CLK="NONE") if a_enable is not None else
+            dict(p_REG_INPUTA_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
+                 p_REG_OUTPUT_RST="RST0"))
     m.submodules[name] = Instance(
-        "MULT18X18D",
-        p_REG_INPUTA_CLK="NONE", p_REG_INPUTB_CLK="NONE", p_REG_INPUTC_CLK="NONE",
-        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
-        p_REG_OUTPUT_RST="RST0", p_GSR="DISABLED", p_RESETMODE="SYNC",
+        "MULT18X18D", **regs,
+        p_REG_INPUTB_CLK="NONE", p_REG_INPUTC_CLK="NONE",
+        p_REG_PIPELINE_CLK="NONE", p_GSR="DISABLED", p_RESETMODE="SYNC",
         p_MULT_BYPASS="DISABLED", p_SOURCEB_MODE="B_SHIFT", p_CAS_MATCH_REG="FALSE",
         p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED",
         p_CLK3_DIV="ENABLED", p_HIGHSPEED_CLK="NONE",
-        i_CLK0=ClockSignal(), i_CE0=1, i_RST0=0,
+        i_CLK0=ClockSignal(), i_CE0=1 if a_enable is None else a_enable, i_RST0=0,
         i_SIGNEDA=1, i_SIGNEDB=1, i_SOURCEA=0, i_SOURCEB=0, **ports)
 
 
@@ -81,3 +87,25 @@ def registered_product(m, name: str, a, b, shape, primitive: str = "fabric"):
     else:
         m.d.sync += r.eq(a * b)
     return r
+
+
+def product_of_register(m, name: str, a_next, a_enable, b, shape, primitive: str = "fabric"):
+    """``(a * b, a)``: a register ``a`` loaded with ``a_next`` where ``a_enable`` is high, and
+    the combinational product of that register with ``b`` as a signal of ``shape``. With
+    ``primitive="mult18x18d"`` the register is the DSP's own input register (so the multiplier
+    follows a register inside the DSP, not a route from the fabric); the returned register
+    copy is then a fabric one, for anything else that reads it."""
+    a = Signal.like(a_next, name=f"{name}_a_r", reset_less=True)
+    with m.If(a_enable):
+        m.d.sync += a.eq(a_next)
+    r = Signal(shape, name=name)
+    if primitive == "mult18x18d":
+        if max(_operand_bits(a_next), _operand_bits(b)) > DSP_OPERAND_BITS:
+            raise ValueError(f"{name}: operands of {len(a_next)} and {len(b)} bits do not fit "
+                             f"one MULT18X18D")
+        p = Signal(signed(36), name=f"{name}_p")
+        _mult18x18d(m, f"{name}_dsp", a_next, b, p, a_enable=a_enable)
+        m.d.comb += r.eq(p)
+    else:
+        m.d.comb += r.eq(a * b)
+    return r, a

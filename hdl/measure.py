@@ -53,7 +53,7 @@ def simulate_pipeline(config: PipelineConfig, events: np.ndarray, coeffs, *,
                       overflow: str = "stall", input_fifo_depth: int = 16,
                       score: str | None = None, count_min: int | None = None,
                       max_cycles: int | None = None, name: str = "pipeline",
-                      poison_collisions: bool = True) -> SimResult:
+                      poison_collisions: bool = True, mult_primitive: str = "fabric") -> SimResult:
     """Simulate :class:`EventPipeline` on ``events`` (sorted EVENT_DTYPE) followed by a tick
     at the end of the last event's window, which closes it.
 
@@ -69,7 +69,8 @@ def simulate_pipeline(config: PipelineConfig, events: np.ndarray, coeffs, *,
     cw = [coeff_word(config, coeffs(k, t0 + k * W) if callable(coeffs) else coeffs)
           for k in range(n_win)]
     dut = EventPipeline(config, overflow=overflow, input_fifo_depth=input_fifo_depth,
-                        lanes=lanes, poison_collisions=poison_collisions)
+                        lanes=lanes, poison_collisions=poison_collisions,
+                        mult_primitive=mult_primitive)
     in_cycles: list[int] = []
     got = {}
     done = [0]

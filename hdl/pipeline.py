@@ -123,7 +123,7 @@ class EventPipeline(wiring.Component):
         m = Module()
         cfg, tb = self._config, self._t_bits
         m.submodules.in_fifo = in_fifo = StreamFIFO(self._lay.event_in, self._fifo_depth)
-        m.submodules.clock = clock = WindowClock(cfg, tb)
+        m.submodules.clock = clock = WindowClock(cfg, tb, mult_primitive=self._mult)
         m.submodules.warp = warp = WarpUnit(cfg, tb, mult_primitive=self._mult)
         m.submodules.acc = acc = Accumulator(cfg, lanes=self._lanes, t_bits=tb,
                                              poison_collisions=self._poison,

@@ -10,6 +10,8 @@ coroutine per stream end, so that a producer, a consumer and a scoreboard never 
 * :func:`stream_collect`: a consumer coroutine for one output: drives ``ready`` per the pacing and
   records every transferred payload (as ``lib.data.Const`` views for struct payloads, ints for
   plain ones) and the cycle it transferred on.
+* :class:`MULT18X18DModel`: the behaviour of the ECP5 multiplier as :mod:`.dsp` instantiates
+  it, to stand in for ``Instance("MULT18X18D", ...)`` (monkeypatch ``evcollide.hdl.dsp.Instance``).
 * :func:`run_simulation`: builds the simulator with one clock, adds the testbenches and a
   watchdog (a hung design fails with :class:`SimulationTimeout` instead of hanging the suite),
   optionally writes waves when ``EVCOLLIDE_WAVES`` names a directory.
@@ -25,11 +27,12 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+from amaranth.hdl import Cat, Elaboratable, Module, Mux, Signal
 from amaranth.lib import data
 from amaranth.sim import Simulator
 
 __all__ = ["Pacing", "SimulationTimeout", "Transfers", "stream_send", "stream_collect",
-           "run_simulation"]
+           "run_simulation", "MULT18X18DModel"]
 
 
 class SimulationTimeout(AssertionError):
@@ -188,3 +191,42 @@ def run_simulation(dut, testbenches, *, max_cycles: int, name: str = "sim",
     else:
         sim.run()
     return box[0]
+
+
+class MULT18X18DModel(Elaboratable):
+    """Behaviour of the ECP5 MULT18X18D as :mod:`evcollide.hdl.dsp` uses it (Lattice TN1267 /
+    Yosys's ECP5 cells): A and B 18 bits, signed where SIGNEDA / SIGNEDB is high, P = A * B
+    (36 bits), either through the output register (``REG_OUTPUT_CLK = "CLK0"``, enabled by CE0)
+    or from the A input register (``REG_INPUTA_CLK = "CLK0"``, loaded where CE0 is high),
+    clocked by ``sync``. Stands in for ``Instance("MULT18X18D", ...)`` so the design's wiring
+    of the primitive (extension, signs, port order, enables) is simulated."""
+
+    def __init__(self, kind, **kw):
+        assert kind == "MULT18X18D", kind
+        self.kw = kw
+
+    def elaborate(self, platform):
+        k = self.kw
+        out_reg = k["p_REG_OUTPUT_CLK"] == "CLK0"
+        in_reg = k["p_REG_INPUTA_CLK"] == "CLK0"
+        assert out_reg != in_reg, "one register: A's input register or the output register"
+        assert k["p_REG_PIPELINE_CLK"] == "NONE" and k["p_REG_INPUTB_CLK"] == "NONE"
+        assert "i_SRIA0" not in k, "SRIA/SRIB have no fabric route (leave them open)"
+        assert k["i_RST0"] == 0
+        m = Module()
+        a = Cat(*(k[f"i_A{i}"] for i in range(18)))
+        b = Cat(*(k[f"i_B{i}"] for i in range(18)))
+        if in_reg:
+            a_r = Signal(18)
+            with m.If(k["i_CE0"]):
+                m.d.sync += a_r.eq(a)
+            a = a_r
+        a = Mux(k["i_SIGNEDA"], a.as_signed(), a.as_unsigned())
+        b = Mux(k["i_SIGNEDB"], b.as_signed(), b.as_unsigned())
+        p = Cat(*(k[f"o_P{i}"] for i in range(36)))
+        if out_reg:
+            with m.If(k["i_CE0"]):
+                m.d.sync += p.eq(a.as_signed() * b.as_signed())
+        else:
+            m.d.comb += p.eq(a.as_signed() * b.as_signed())
+        return m

@@ -35,13 +35,14 @@ latency two clocks from input transfer to output valid; ``ready`` follows the ou
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Module, Mux, Signal
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from evcollide.golden.config import PipelineConfig
 
 from .checks import reject
+from .dsp import DSP_OPERAND_BITS, check_mult_primitive, product_of_register
 from .layouts import InputKind, ItemKind, layouts
 from .streams import sat_add
 
@@ -51,16 +52,18 @@ __all__ = ["WindowClock"]
 class WindowClock(wiring.Component):
     """Window index, ``dt`` and ``tau`` of each event; ``CLOSE`` items between windows.
 
-    Parameters: ``config`` (:class:`PipelineConfig`), ``t_bits`` (input timestamp width).
+    Parameters: ``config`` (:class:`PipelineConfig`), ``t_bits`` (input timestamp width),
+    ``mult_primitive`` (:data:`.dsp.MULT_PRIMITIVES`: the ``dt * M`` multiply).
     Members: ``i_stream`` (``Layouts.event_in``), ``o_stream`` (``Layouts.clock_item``),
     ``i_overflow`` (one pulse per event dropped upstream), ``started`` (window 0 has begun),
     ``window`` (index of the open window).
     """
 
-    def __init__(self, config: PipelineConfig, t_bits: int = 32):
+    def __init__(self, config: PipelineConfig, t_bits: int = 32, mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"WindowClock config must be a PipelineConfig, "
                                          f"not {config!r}"))
+        self._mult = check_mult_primitive(self, mult_primitive)
         self._config = config
         self._lay = layouts(config, t_bits)
         lay = self._lay
@@ -118,6 +121,17 @@ class WindowClock(wiring.Component):
         # The item is consumed unless it first closes the open window.
         m.d.comb += i.ready.eq(a_ok & ~late)
 
+        # The event's dt, as stage A loads it, also goes to the tau multiply's own register
+        # (the DSP's input register on the board: see .dsp.product_of_register), so stage B's
+        # tau = (dt * M) >> SHIFT starts from a register next to the multiplier.
+        dt_next = Mux(started, diff, 0)[:lay.dt_bits]
+        load_event = i.valid & i.ready & is_event & ~bad_xy
+        m_const = Const(cfg.time_mult, unsigned(max(1, cfg.time_mult.bit_length())))
+        fits = max(lay.dt_bits + 1, len(m_const) + 1) <= DSP_OPERAND_BITS
+        prod, _ = product_of_register(
+            m, "tau_prod", dt_next, load_event, m_const,
+            unsigned(lay.dt_bits + len(m_const)), self._mult if fits else "fabric")
+
         ovf_inc = self.i_overflow
         with m.If(a_ok):
             m.d.sync += a_valid.eq(0)
@@ -153,7 +167,7 @@ class WindowClock(wiring.Component):
                         a_item.data.event.x.eq(i.payload.x),
                         a_item.data.event.y.eq(i.payload.y),
                         # The first event has dt = 0 (it sets t_start).
-                        a_item.data.event.dt.eq(Mux(started, diff, 0)),
+                        a_item.data.event.dt.eq(dt_next),
                         a_item.data.event.tau.eq(0),
                     ]
 
@@ -163,6 +177,5 @@ class WindowClock(wiring.Component):
         with m.If(a_valid & b_ready):
             m.d.sync += [o.valid.eq(1), o.payload.eq(a_item)]
             with m.If(a_item.kind == ItemKind.EVENT):
-                prod = a_item.data.event.dt * cfg.time_mult
                 m.d.sync += o.payload.data.event.tau.eq(prod >> cfg.time_shift)
         return m

@@ -91,6 +91,28 @@ def test_backpressure_idles_and_late_coefficients():
     compare(res, expected_windows(cfg, ev, coeffs), "pacing")
 
 
+def test_board_multipliers_equal_golden(monkeypatch):
+    # The board's multipliers (MULT18X18D instances: the warp's products and the Scanner's
+    # count * K with their output registers, the WindowClock's dt * M from the DSP's input
+    # register) simulated through a behavioural model of the primitive, with stalls.
+    import evcollide.hdl.dsp as dsp
+    from evcollide.hdl.testbench import MULT18X18DModel
+    made = []
+    monkeypatch.setattr(dsp, "Instance",
+                        lambda *a, **k: made.append(k["p_REG_INPUTA_CLK"]) or
+                        MULT18X18DModel(*a, **k))
+    cfg = PipelineConfig(width=16, height=12, window_us=2000, score="time_or_count",
+                         count_min=2, morphology="close_open")
+    ev = synthetic_events(cfg, 5, 80, seed=7, blob=6)
+    coeffs = coeff_source(cfg, 4, thr=0.1)
+    res = simulate_pipeline(cfg, ev, coeffs, src=Pacing(0.2, 4, 1), snk=Pacing(0.1, 20, 2),
+                            name="pipeline_mult18x18d", mult_primitive="mult18x18d")
+    exp = expected_windows(cfg, ev, coeffs)
+    compare(res, exp, "mult18x18d")
+    assert sum(len(e.pixels) for e in exp) > 0, "the case must produce some mask pixels"
+    assert made.count("CLK0") == 1 and len(made) >= 10, f"DSP instances: {made}"
+
+
 def test_out_of_frame_window_saturation_and_binning():
     # Binned 2x2 (32x24 sensor -> 16x12 cells); window 1 warps entirely out of frame; a hot
     # pixel saturates its count; bank blocks of 64 cells exercise the block multiplexers.

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from amaranth.hdl import Cat, Elaboratable, Module, Mux
 
 from evcollide.golden.config import COEFF_NAMES, PipelineConfig, WarpFormat, WindowCoeffs
 from evcollide.golden.model import WarpUnit as GoldenWarp
@@ -10,7 +9,8 @@ from evcollide.golden.model import WindowClock as GoldenClock
 from evcollide.golden.types import Camera
 from evcollide.host.coeffs import quantise_coeffs
 from evcollide.hdl.layouts import ItemKind, layouts
-from evcollide.hdl.testbench import Pacing, run_simulation, stream_collect, stream_send
+from evcollide.hdl.testbench import (MULT18X18DModel, Pacing, run_simulation, stream_collect,
+                                     stream_send)
 from evcollide.hdl.warp_unit import WarpUnit, _plan
 
 
@@ -243,33 +243,6 @@ def test_centre_reference_signed_warp_time(order):
     c = wins[0][0]
     r = gw.warp(np.array([3, 9]), np.array([2, 7]), np.array([w // 2, w // 2]), c)
     assert r.x.tolist() == [3, 9] and r.y.tolist() == [2, 7], (r.x, r.y)
-
-
-class MULT18X18DModel(Elaboratable):
-    """Behaviour of the ECP5 MULT18X18D as the board's warp uses it (Lattice TN1267 / Yosys's
-    ECP5 cells): A and B 18 bits, signed when SIGNEDA / SIGNEDB is high, P = A * B (36 bits)
-    through the output register clocked by CLK0 with CE0 (REG_OUTPUT_CLK = "CLK0"), no input
-    or pipeline register. Stands in for ``Instance("MULT18X18D", ...)`` so the warp's wiring
-    of the primitive (extension, signs, port order) is simulated."""
-
-    def __init__(self, kind, **kw):
-        assert kind == "MULT18X18D", kind
-        self.kw = kw
-
-    def elaborate(self, platform):
-        k = self.kw
-        assert k["p_REG_OUTPUT_CLK"] == "CLK0" and k["p_REG_PIPELINE_CLK"] == "NONE"
-        assert k["p_REG_INPUTA_CLK"] == "NONE" and k["p_REG_INPUTB_CLK"] == "NONE"
-        assert "i_SRIA0" not in k, "SRIA/SRIB have no fabric route (leave them open)"
-        m = Module()
-        a = Cat(*(k[f"i_A{i}"] for i in range(18)))
-        b = Cat(*(k[f"i_B{i}"] for i in range(18)))
-        a = Mux(k["i_SIGNEDA"], a.as_signed(), a.as_unsigned())
-        b = Mux(k["i_SIGNEDB"], b.as_signed(), b.as_unsigned())
-        p = Cat(*(k[f"o_P{i}"] for i in range(36)))
-        assert k["i_CE0"] == 1 and k["i_RST0"] == 0, "the output register runs every clock"
-        m.d.sync += p.eq(a.as_signed() * b.as_signed())
-        return m
 
 
 @pytest.mark.parametrize("order,centre", [(3, False), (4, True)])
