@@ -8,7 +8,8 @@ figures (docs/cosim.md).
   fed from the input monitors), :mod:`.tb_scoreboard` (in-order scoreboard), the test modules
   :mod:`.tb_pipeline` and :mod:`.tb_warp`, and :mod:`.cocotb_run` (build and run from pytest);
 * fast path: ``harness/harness.cpp``, :mod:`.fastsim` (build, protocol), :mod:`.session`
-  (a recording as one continuous simulation), :mod:`.engine` (``--engine rtl``);
+  (a recording as one continuous simulation), :mod:`.engine` (``--engine rtl``),
+  :mod:`.evt3_top` and :mod:`.evt3_session` (RAW EVT 3.0 words through the RTL's decoder);
 * :mod:`.cosim` (``evcollide cosim``), :mod:`.bench_rtl` (``evcollide bench``),
   :mod:`.stimulus` (seeded streams and coefficients).
 """
