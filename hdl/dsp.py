@@ -16,7 +16,7 @@ treat its product as data, qualified by a valid flag of its own.
 
 from __future__ import annotations
 
-from amaranth.hdl import ClockSignal, Instance, Signal, signed
+from amaranth.hdl import ClockSignal, Const, Instance, Signal, signed
 
 from .checks import reject
 
@@ -57,13 +57,16 @@ def _mult18x18d(m, name: str, a, b, p, *, a_enable=None) -> None:
         ports[f"o_P{k}"] = p[k]
     # CLK1..3, CE1..3, RST1..3, C and the cascade inputs (SRIA/SRIB: no fabric route reaches
     # them) are left open: only CLK0 / CE0 / RST0 are used.
+    # nextpnr times a DSP with one input registered as if neither were ("unsupported mixed
+    # input register modes"), so with a_enable both A and B are registered (B is a constant).
     regs = (dict(p_REG_INPUTA_CLK="CLK0", p_REG_INPUTA_CE="CE0", p_REG_INPUTA_RST="RST0",
+                 p_REG_INPUTB_CLK="CLK0", p_REG_INPUTB_CE="CE0", p_REG_INPUTB_RST="RST0",
                  p_REG_OUTPUT_CLK="NONE") if a_enable is not None else
-            dict(p_REG_INPUTA_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
-                 p_REG_OUTPUT_RST="RST0"))
+            dict(p_REG_INPUTA_CLK="NONE", p_REG_INPUTB_CLK="NONE", p_REG_OUTPUT_CLK="CLK0",
+                 p_REG_OUTPUT_CE="CE0", p_REG_OUTPUT_RST="RST0"))
     m.submodules[name] = Instance(
         "MULT18X18D", **regs,
-        p_REG_INPUTB_CLK="NONE", p_REG_INPUTC_CLK="NONE",
+        p_REG_INPUTC_CLK="NONE",
         p_REG_PIPELINE_CLK="NONE", p_GSR="DISABLED", p_RESETMODE="SYNC",
         p_MULT_BYPASS="DISABLED", p_SOURCEB_MODE="B_SHIFT", p_CAS_MATCH_REG="FALSE",
         p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED",
@@ -91,10 +94,13 @@ def registered_product(m, name: str, a, b, shape, primitive: str = "fabric"):
 
 def product_of_register(m, name: str, a_next, a_enable, b, shape, primitive: str = "fabric"):
     """``(a * b, a)``: a register ``a`` loaded with ``a_next`` where ``a_enable`` is high, and
-    the combinational product of that register with ``b`` as a signal of ``shape``. With
+    the combinational product of that register with the constant ``b`` as a signal of
+    ``shape``. With
     ``primitive="mult18x18d"`` the register is the DSP's own input register (so the multiplier
     follows a register inside the DSP, not a route from the fabric); the returned register
     copy is then a fabric one, for anything else that reads it."""
+    if not isinstance(b, Const):
+        raise TypeError(f"{name}: the second operand must be a Const, not {b!r}")
     a = Signal.like(a_next, name=f"{name}_a_r", reset_less=True)
     with m.If(a_enable):
         m.d.sync += a.eq(a_next)

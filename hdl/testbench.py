@@ -197,7 +197,8 @@ class MULT18X18DModel(Elaboratable):
     """Behaviour of the ECP5 MULT18X18D as :mod:`evcollide.hdl.dsp` uses it (Lattice TN1267 /
     Yosys's ECP5 cells): A and B 18 bits, signed where SIGNEDA / SIGNEDB is high, P = A * B
     (36 bits), either through the output register (``REG_OUTPUT_CLK = "CLK0"``, enabled by CE0)
-    or from the A input register (``REG_INPUTA_CLK = "CLK0"``, loaded where CE0 is high),
+    or from the A and B input registers (``REG_INPUTA_CLK = REG_INPUTB_CLK = "CLK0"``, loaded
+    where CE0 is high),
     clocked by ``sync``. Stands in for ``Instance("MULT18X18D", ...)`` so the design's wiring
     of the primitive (extension, signs, port order, enables) is simulated."""
 
@@ -210,17 +211,18 @@ class MULT18X18DModel(Elaboratable):
         out_reg = k["p_REG_OUTPUT_CLK"] == "CLK0"
         in_reg = k["p_REG_INPUTA_CLK"] == "CLK0"
         assert out_reg != in_reg, "one register: A's input register or the output register"
-        assert k["p_REG_PIPELINE_CLK"] == "NONE" and k["p_REG_INPUTB_CLK"] == "NONE"
+        assert k["p_REG_PIPELINE_CLK"] == "NONE"
+        assert k["p_REG_INPUTB_CLK"] == k["p_REG_INPUTA_CLK"], "A and B registered alike"
         assert "i_SRIA0" not in k, "SRIA/SRIB have no fabric route (leave them open)"
         assert k["i_RST0"] == 0
         m = Module()
         a = Cat(*(k[f"i_A{i}"] for i in range(18)))
         b = Cat(*(k[f"i_B{i}"] for i in range(18)))
         if in_reg:
-            a_r = Signal(18)
+            a_r, b_r = Signal(18), Signal(18)
             with m.If(k["i_CE0"]):
-                m.d.sync += a_r.eq(a)
-            a = a_r
+                m.d.sync += [a_r.eq(a), b_r.eq(b)]
+            a, b = a_r, b_r
         a = Mux(k["i_SIGNEDA"], a.as_signed(), a.as_unsigned())
         b = Mux(k["i_SIGNEDB"], b.as_signed(), b.as_unsigned())
         p = Cat(*(k[f"o_P{i}"] for i in range(36)))
