@@ -137,12 +137,16 @@ class BoardCore(wiring.Component):
         # ---- sync domain: lost-word count, activity LED
         gray_s = Signal(16)
         m.submodules.lost_sync = FFSynchronizer(lost_gray, gray_s)
+        # Three registered steps (a full build's critical path was the Gray decode, the
+        # difference and the 32-bit saturating add in one clock): decode, difference, add.
+        # The count lags the synchroniser by two clocks more; it stays exact.
         lost_now = Signal(16)
         lost_prev = Signal(16)
+        lost_diff = Signal(16)
         words_lost = Signal(32)
-        m.d.comb += lost_now.eq(gray_decode(gray_s, 16))
-        m.d.sync += [lost_prev.eq(lost_now),
-                     words_lost.eq(sat_add(words_lost, (lost_now - lost_prev)[:16]))]
+        m.d.sync += [lost_now.eq(gray_decode(gray_s, 16)), lost_prev.eq(lost_now),
+                     lost_diff.eq(lost_now - lost_prev),
+                     words_lost.eq(sat_add(words_lost, lost_diff))]
         act_s = Signal()
         m.submodules.act_sync = FFSynchronizer(activity[16], act_s)
 
