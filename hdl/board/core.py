@@ -189,11 +189,16 @@ class BoardCore(wiring.Component):
         coeff_sets = Signal(32)
         coeff_wait = Signal(32)
         err = (lrx.error != 0) | urx.framing_error | urx.overrun
-        m.d.sync += rx_errors.eq(sat_add(rx_errors, lrx.error + urx.framing_error + urx.overrun))
-        with m.If(lrx.coeff_set):
-            m.d.sync += coeff_sets.eq(sat_add(coeff_sets, 1))
-        with m.If(pipe.coeff_wait):
-            m.d.sync += coeff_wait.eq(sat_add(coeff_wait, 1))
+        # The increments are registered a clock before their 32-bit saturating adds (a full
+        # build's critical path ran from the UART's timer through the error decision into
+        # rx_errors' carry chain); every count stays exact, one clock later.
+        rx_inc = Signal(3)
+        set_inc, wait_inc = Signal(), Signal()
+        m.d.sync += [rx_inc.eq(lrx.error + urx.framing_error + urx.overrun),
+                     set_inc.eq(lrx.coeff_set), wait_inc.eq(pipe.coeff_wait),
+                     rx_errors.eq(sat_add(rx_errors, rx_inc)),
+                     coeff_sets.eq(sat_add(coeff_sets, set_inc)),
+                     coeff_wait.eq(sat_add(coeff_wait, wait_inc))]
         values = {
             "words_in": dec.counters.words, "words_lost": words_lost,
             "time_raised": clamp.time_raised, "out_of_sensor": clamp.out_of_sensor,
