@@ -7,7 +7,7 @@ register: in the full ULX3S top those two routes made the WarpUnit's products an
 threshold product the critical paths). With ``primitive="mult18x18d"`` (the board tops) the
 product is a ``MULT18X18D`` instance whose own output register (``REG_OUTPUT_CLK = CLK0``) is the
 stage register: no route follows the multiplier. Same value, same latency either way; the
-tests simulate the instance with a behavioural model (tests/test_hdl_warp_unit.py).
+tests simulate the instance with a behavioural model (:class:`.testbench.MULT18X18DModel`).
 
 Operands must fit the DSP: at most 18 bits as signed values (unsigned ones at most 17). The
 output register is free-running (clock enable high, no reset): the stage that uses it must
@@ -75,43 +75,41 @@ def _mult18x18d(m, name: str, a, b, p, *, a_enable=None) -> None:
         i_SIGNEDA=1, i_SIGNEDB=1, i_SOURCEA=0, i_SOURCEB=0, **ports)
 
 
+def _dsp_product(m, name: str, a, b, *, a_enable=None):
+    """The ``signed(36)`` output of one MULT18X18D for ``a`` and ``b`` (see
+    :func:`_mult18x18d`); ValueError when an operand does not fit."""
+    if max(_operand_bits(a), _operand_bits(b)) > DSP_OPERAND_BITS:
+        raise ValueError(f"{name}: operands of {len(a)} and {len(b)} bits do not fit one "
+                         f"MULT18X18D")
+    p = Signal(signed(36), name=f"{name}_p")
+    _mult18x18d(m, f"{name}_dsp", a, b, p, a_enable=a_enable)
+    return p
+
+
 def registered_product(m, name: str, a, b, shape, primitive: str = "fabric"):
     """A signal of ``shape`` holding ``a * b`` of the previous clock (see the module
     docstring). ``shape`` must hold the product exactly (it is extended or truncated from the
     DSP's 36 bits)."""
     r = Signal(shape, name=name, reset_less=True)
     if primitive == "mult18x18d":
-        if max(_operand_bits(a), _operand_bits(b)) > DSP_OPERAND_BITS:
-            raise ValueError(f"{name}: operands of {len(a)} and {len(b)} bits do not fit one "
-                             f"MULT18X18D")
-        p = Signal(signed(36), name=f"{name}_p")
-        _mult18x18d(m, f"{name}_dsp", a, b, p)
-        m.d.comb += r.eq(p)
+        m.d.comb += r.eq(_dsp_product(m, name, a, b))
     else:
         m.d.sync += r.eq(a * b)
     return r
 
 
-def product_of_register(m, name: str, a_next, a_enable, b, shape, primitive: str = "fabric"):
-    """``(a * b, a)``: a register ``a`` loaded with ``a_next`` where ``a_enable`` is high, and
-    the combinational product of that register with the constant ``b`` as a signal of
-    ``shape``. With
-    ``primitive="mult18x18d"`` the register is the DSP's own input register (so the multiplier
-    follows a register inside the DSP, not a route from the fabric); the returned register
-    copy is then a fabric one, for anything else that reads it."""
+def product_of_register(m, name: str, a_reg, a_next, a_enable, b, shape,
+                        primitive: str = "fabric"):
+    """``a_reg * b`` (``b`` a constant) as a combinational signal of ``shape``, where the
+    caller's register ``a_reg`` is loaded with ``a_next`` exactly where ``a_enable`` is high.
+    With ``primitive="mult18x18d"`` the DSP's own input register holds a copy of ``a_reg``
+    (loaded with the same value and enable), so the multiplier follows a register inside the
+    DSP, not a route from the fabric; ``"fabric"`` multiplies ``a_reg`` itself."""
     if not isinstance(b, Const):
         raise TypeError(f"{name}: the second operand must be a Const, not {b!r}")
-    a = Signal.like(a_next, name=f"{name}_a_r", reset_less=True)
-    with m.If(a_enable):
-        m.d.sync += a.eq(a_next)
     r = Signal(shape, name=name)
     if primitive == "mult18x18d":
-        if max(_operand_bits(a_next), _operand_bits(b)) > DSP_OPERAND_BITS:
-            raise ValueError(f"{name}: operands of {len(a_next)} and {len(b)} bits do not fit "
-                             f"one MULT18X18D")
-        p = Signal(signed(36), name=f"{name}_p")
-        _mult18x18d(m, f"{name}_dsp", a_next, b, p, a_enable=a_enable)
-        m.d.comb += r.eq(p)
+        m.d.comb += r.eq(_dsp_product(m, name, a_next, b, a_enable=a_enable))
     else:
-        m.d.comb += r.eq(a * b)
-    return r, a
+        m.d.comb += r.eq(a_reg * b)
+    return r

@@ -230,7 +230,7 @@ BLOCKS = ("accumulator", "morphology", "mean", "scanner", "warp", "mask_output",
 def make_block(name: str, config: PipelineConfig, bank_primitive: str = "dp16kd",
                mult_primitive: str = "mult18x18d"):
     """The component ``name`` (one of :data:`BLOCKS`) for ``config``; the banks use
-    ``bank_primitive`` (the board's DP16KD instances by default), the warp's products
+    ``bank_primitive`` (the board's DP16KD instances by default), the products
     ``mult_primitive`` (the board's MULT18X18D instances by default)."""
     from .accumulator import Accumulator
     from .mask_output import MaskOutput

@@ -121,15 +121,15 @@ class WindowClock(wiring.Component):
         # The item is consumed unless it first closes the open window.
         m.d.comb += i.ready.eq(a_ok & ~late)
 
-        # The event's dt, as stage A loads it, also goes to the tau multiply's own register
-        # (the DSP's input register on the board: see .dsp.product_of_register), so stage B's
+        # The event's dt, as stage A loads it, also goes to the tau multiply's own register on
+        # the board (the DSP's input register: see .dsp.product_of_register), so stage B's
         # tau = (dt * M) >> SHIFT starts from a register next to the multiplier.
         dt_next = Mux(started, diff, 0)[:lay.dt_bits]
         load_event = i.valid & i.ready & is_event & ~bad_xy
         m_const = Const(cfg.time_mult, unsigned(max(1, cfg.time_mult.bit_length())))
         fits = max(lay.dt_bits + 1, len(m_const) + 1) <= DSP_OPERAND_BITS
-        prod, _ = product_of_register(
-            m, "tau_prod", dt_next, load_event, m_const,
+        prod = product_of_register(
+            m, "tau_prod", a_item.data.event.dt, dt_next, load_event, m_const,
             unsigned(lay.dt_bits + len(m_const)), self._mult if fits else "fabric")
 
         ovf_inc = self.i_overflow

@@ -122,8 +122,8 @@ class ULX3SBoardTop(Elaboratable):
         # The banks as DP16KD instances with their output registers (hdl/bank.py): the
         # EBR's clock-to-output drops from 5.8 ns to about 1 ns at the same latency.
         core_kwargs.setdefault("bank_primitive", "dp16kd")
-        # The warp's products as MULT18X18D instances with their output registers
-        # (hdl/warp_unit.py): no fabric route follows a multiplier.
+        # Every product as a MULT18X18D using one of its own registers (hdl/dsp.py): no
+        # fabric route between a register and a multiplier on both sides.
         core_kwargs.setdefault("mult_primitive", "mult18x18d")
         self.core = BoardCore(config, divisor=self.divisor, **core_kwargs)
 
