@@ -19,7 +19,8 @@ order:
 ``t_origin``: window 0 starts there) and ``origin_strobe`` pulses on the clock it transfers.
 
 Timing: one register stage, one item a clock, ``i_stream.ready = ~o_stream.valid |
-o_stream.ready``.
+o_stream.ready``. The two counters add registered increments (the behind compare's carry
+chain does not run on into a 32-bit add): each lags its item by one clock more, exact.
 """
 
 from __future__ import annotations
@@ -77,13 +78,14 @@ class TimeClamp(wiring.Component):
         m.d.comb += i.ready.eq(out_ok)
         with m.If(o.ready):
             m.d.sync += o.valid.eq(0)
+        raised_inc, outside_inc = Signal(), Signal()
+        m.d.sync += [raised_inc.eq(i.valid & out_ok & behind & is_event),
+                     outside_inc.eq(i.valid & out_ok & outside),
+                     self.time_raised.eq(sat_add(self.time_raised, raised_inc)),
+                     self.out_of_sensor.eq(sat_add(self.out_of_sensor, outside_inc))]
         with m.If(i.valid & out_ok):
             m.d.sync += [last.eq(t), have.eq(1)]
-            with m.If(behind & is_event):
-                m.d.sync += self.time_raised.eq(sat_add(self.time_raised, 1))
-            with m.If(outside):
-                m.d.sync += self.out_of_sensor.eq(sat_add(self.out_of_sensor, 1))
-            with m.Else():
+            with m.If(~outside):
                 m.d.sync += [o.valid.eq(1), o.payload.kind.eq(it.kind),
                              o.payload.x.eq(it.x[:self._lay.x_bits]),
                              o.payload.y.eq(it.y[:self._lay.y_bits]),

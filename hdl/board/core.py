@@ -4,7 +4,7 @@
 
       word domain (sensor clock)          |  sync domain (pipeline clock, 100 MHz)
                                           |
-  word_data/valid -> [in regs] -> AsyncFIFO -> Evt3Decoder -> TimeClamp -> EventPipeline
+  word_data/valid -> [in regs] -> AsyncFIFO -> skid (4) -> Evt3Decoder -> TimeClamp -> EventPipeline
                           | full: lost      |                               ^ i_coeff | o_stream
                           v                 |        coeff FIFO (16 sets) --+    mask FIFO (4)
                      Gray counter ----- sync -> words_lost          LinkRx    LinkTx (runs, status)
@@ -20,6 +20,11 @@ domain reads through a two-flop synchroniser and accumulates (``words_lost``, ex
 word clock is below 2**15 times the sync clock). The sync side takes at most one word a clock
 (the decoder's rate, lower while a vector expands or the pipeline stalls at a bank swap), so
 the sustained word rate must stay below the pipeline clock and the FIFO covers the bursts.
+A four-word ``StreamFIFO`` (the *skid*) sits between the word FIFO and the decoder: the
+decoder's ``ready`` (which follows the pipeline's backpressure through the clamp) then ends at
+a small LUT-RAM FIFO beside it instead of the AsyncFIFO's read pointer and EBR address (the
+critical path of the 96.0 MHz davis240 build, docs/board.md). The skid keeps one word a clock
+and adds a clock of latency.
 
 The pipeline runs with ``overflow="stall"``: its backpressure reaches the word FIFO, never
 drops an event itself. Coefficients from the host wait in a 16-set FIFO; the host keeps at
@@ -151,9 +156,11 @@ class BoardCore(wiring.Component):
         m.submodules.act_sync = FFSynchronizer(activity[16], act_s)
 
         # ---- decoder, clamp, pipeline
+        m.submodules.word_skid = skid = StreamFIFO(16, 4)
+        m.d.comb += [skid.i_stream.payload.eq(wf.r_data), skid.i_stream.valid.eq(wf.r_rdy),
+                     wf.r_en.eq(skid.i_stream.ready)]
         m.submodules.decoder = dec = Evt3Decoder(tb)
-        m.d.comb += [dec.i_stream.payload.eq(wf.r_data), dec.i_stream.valid.eq(wf.r_rdy),
-                     wf.r_en.eq(dec.i_stream.ready)]
+        wiring.connect(m, skid.o_stream, dec.i_stream)
         m.submodules.clamp = clamp = TimeClamp(cfg, tb)
         wiring.connect(m, dec.o_stream, clamp.i_stream)
         m.submodules.pipeline = pipe = EventPipeline(cfg, overflow="stall", lanes=self._lanes,
