@@ -25,6 +25,17 @@ starts (causal: the mean rate over ``lookback_us`` before it): below ``switch_ra
 (:func:`rank_erode4x4`; 16 is the 4x4 erosion of today). :func:`run_modes` runs a recording
 that way. It needs, in hardware, a per-window window length and warp reference and a rank
 erosion (or a per-window ``count_min``): docs/evaluation.md, "Future hardware levers".
+
+Two more levers of the moving mode (same status: prototype, float engine):
+
+- ``two_sided``: the time test passes a pixel whose mean time lies ``thr`` *before* the
+  global mean as well as after it (:func:`time_test`). Under rotation an object marks the band
+  it entered (late events) and the band it left (early events): together they span its path,
+  where one side marks only the arrival.
+- ``clip_view``: the time test only inside the part of the (start-warped) frame still in view at
+  the window's end (:func:`end_view_box`): scene that leaves the view during the window holds
+  only early events and would pass the two-sided test along the leaving border. In hardware
+  four per-window bounds with the coefficients, compared in the scanner.
 """
 
 from __future__ import annotations
@@ -40,7 +51,7 @@ from evcollide.golden.types import EVENT_DTYPE
 from evcollide.host.windows import Window
 
 __all__ = ["AdaptiveWindow", "iter_adaptive_windows", "rank_erode4x4", "rank_open4x4",
-           "MotionModes", "iter_mode_windows", "run_modes"]
+           "MotionModes", "iter_mode_windows", "run_modes", "time_test", "end_view_box"]
 
 
 @dataclass(frozen=True)
@@ -140,12 +151,15 @@ class MotionModes:
     ``[t - lookback_us, t)`` (the first window: its first ``lookback_us``) is at least
     ``switch_rad_s``. ``rank``: erosion rank of the moving mode (16 = the 4x4 erosion of
     ``moving.morphology``; below 16 the rank erosion of :func:`rank_open4x4`, with the closing
-    first when ``moving.morphology`` is ``close_open``)."""
+    first when ``moving.morphology`` is ``close_open``). ``two_sided`` and ``clip_view``: the
+    moving mode's time test (module docstring)."""
 
     moving: AlgorithmParams
     switch_rad_s: float = 0.04
     rank: int = 16
     lookback_us: int = 10_000
+    two_sided: bool = False
+    clip_view: bool = False
 
     def __post_init__(self):
         if not (math.isfinite(float(self.switch_rad_s)) and float(self.switch_rad_s) >= 0):
@@ -155,6 +169,14 @@ class MotionModes:
             raise ValueError(f"rank must be an integer in 1..16, not {self.rank!r}")
         if int(self.lookback_us) <= 0:
             raise ValueError(f"lookback_us must be positive, not {self.lookback_us!r}")
+        for name in ("two_sided", "clip_view"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, not {getattr(self, name)!r}")
+
+    @property
+    def retests(self) -> bool:
+        """The moving mode recomputes the engine's score mask (a two-sided or clipped test)."""
+        return self.two_sided or self.clip_view
 
     def quantum_us(self, still: AlgorithmParams) -> int:
         """The window grid: the gcd of both window lengths."""
@@ -167,6 +189,45 @@ class MotionModes:
             lo = int(t_origin_us)
         w = np.asarray(omega_fn(lo, lo + int(self.lookback_us)), dtype=np.float64)
         return float(np.linalg.norm(w)) >= float(self.switch_rad_s)
+
+
+def time_test(count: np.ndarray, time_sum: np.ndarray, thr: float, window_us: int,
+              two_sided: bool = False) -> np.ndarray:
+    """The float reference's time test from a window's ``count`` and ``time_sum`` (sums of
+    ``t - t_start`` in us): a pixel with events passes when ``(mean - global mean) / W > thr``
+    (the reference's integer form ``tsum * N - S * c > thr * W * c * N``), or, ``two_sided``,
+    also when ``(global mean - mean) / W > thr``. An empty window passes nothing."""
+    c = np.asarray(count, dtype=np.float64)
+    ts = np.asarray(time_sum, dtype=np.float64)
+    n_tot, s_tot = float(c.sum()), float(ts.sum())
+    if n_tot == 0:
+        return np.zeros(c.shape, dtype=bool)
+    lhs = ts * n_tot - s_tot * c
+    rhs = float(thr) * int(window_us) * c * n_tot
+    ok = lhs > rhs
+    if two_sided:
+        ok |= -lhs > rhs
+    return ok & (c > 0)
+
+
+def end_view_box(t_start_us: int, t_end_us: int, omega_cam, camera, params: AlgorithmParams,
+                 warp: str = "pinhole", t_origin_us: int = 0, omega_seed=None
+                 ) -> tuple[float, float, float, float]:
+    """``(x_lo, x_hi, y_lo, y_hi)``: the largest axis-aligned box of warped coordinates whose
+    scene is in view both at the warp's reference and at the window's last microsecond (the
+    four frame corners at ``t_end - 1``, warped as events are, bound it; intersected with the
+    frame). With no rotation it is the whole frame."""
+    from evcollide.golden.reference import warp_window
+    from evcollide.golden.types import EVENT_DTYPE as _DT
+    w, h = int(camera.width), int(camera.height)
+    c = np.zeros(4, dtype=_DT)
+    c["x"] = [0, w - 1, 0, w - 1]
+    c["y"] = [0, 0, h - 1, h - 1]
+    c["t"] = int(t_end_us) - 1
+    xw, yw = warp_window(c, int(t_start_us), omega_cam, camera, warp, t_origin_us, omega_seed,
+                         reference_us=params.warp_origin_us)
+    return (max(xw[0], xw[2], 0.0), min(xw[1], xw[3], w - 1.0),
+            max(yw[0], yw[1], 0.0), min(yw[2], yw[3], h - 1.0))
 
 
 def iter_mode_windows(fine: Iterable[Window], still: AlgorithmParams, modes: MotionModes,
@@ -219,8 +280,10 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
     q = modes.quantum_us(still)
     fine = iter_windows(src, q, source=str(rec.path), origin_kind=rec.origin_kind,
                         stats=stats)
+    from evcollide.golden.morphology import apply_morphology
     rank = int(modes.rank)
-    moving_run = modes.moving if rank == 16 else modes.moving.replace(morphology="none")
+    own_morphology = rank < 16 or modes.retests
+    moving_run = modes.moving.replace(morphology="none") if own_morphology else modes.moving
     engines = {False: FloatEngine(still, camera, warp), True: FloatEngine(moving_run, camera,
                                                                          warp)}
     t_origin = None
@@ -233,9 +296,27 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
         om = omega.camera_omega(win.t_start_us, win.t_end_us)
         seed = omega.seed_omega(win.t_start_us, win.t_end_us) if warp == "seed" else None
         out = engines[moving].process(win, om, t_origin_us=t_origin, omega_seed=seed)
+        if moving and modes.retests:
+            mp = modes.moving
+            sm = time_test(out.count, out.time_sum, out.extra["threshold"], mp.window_us,
+                           modes.two_sided)
+            if mp.score in ("count", "time_and_count", "time_or_count"):
+                c_ok = out.count >= int(mp.count_min)
+                sm = {"count": c_ok, "time_and_count": sm & c_ok,
+                      "time_or_count": sm | c_ok}[mp.score]
+            if modes.clip_view and mp.score != "count":
+                x_lo, x_hi, y_lo, y_hi = end_view_box(win.t_start_us, win.t_end_us, om, camera,
+                                                      mp, warp, t_origin, seed)
+                xs = np.arange(sm.shape[1])
+                ys = np.arange(sm.shape[0])
+                sm = sm & (((ys >= y_lo) & (ys <= y_hi))[:, None]
+                           & ((xs >= x_lo) & (xs <= x_hi))[None, :])
+            out.score_mask = sm
         if moving and rank < 16:
             out.mask = rank_open4x4(out.score_mask, rank,
                                     close_first=modes.moving.morphology == "close_open")
+        elif moving and own_morphology:
+            out.mask = apply_morphology(out.score_mask, modes.moving.morphology)
         out.detections = cluster_mask(out.mask, eps=params.eps, min_samples=params.min_samples,
                                       min_extent=params.min_extent, method=cluster_method)
         out.omega = om

@@ -75,6 +75,12 @@ def add_future_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--motion-rank", type=int, default=16, metavar="K",
                    help="ego-motion modes: the rotating windows' erosion keeps a pixel when "
                         "K of its 16 are set (16: today's 4x4 erosion)")
+    g.add_argument("--motion-two-sided", action="store_true",
+                   help="ego-motion modes: the rotating windows' time test also passes pixels "
+                        "whose mean time is the threshold before the global mean")
+    g.add_argument("--motion-clip-view", action="store_true",
+                   help="ego-motion modes: the rotating windows' time test only where the "
+                        "scene stays in view to the window's end")
 
 
 def future_config(args, camera, params) -> dict:
@@ -225,7 +231,9 @@ def _motion_modes(args):
     if args.eps is not None:
         moving = moving.replace(eps=float(args.eps))
     moving = _profile_overrides(moving, getattr(args, "motion_set", None) or (), "--motion-set")
-    return MotionModes(moving, float(sw), int(rank))
+    return MotionModes(moving, float(sw), int(rank),
+                       two_sided=bool(getattr(args, "motion_two_sided", False)),
+                       clip_view=bool(getattr(args, "motion_clip_view", False)))
 
 
 def _profile_overrides(params, items, option: str):
@@ -629,7 +637,8 @@ def _iou_keys(summary: dict) -> dict:
 def _run_doc(r: Run) -> dict:
     modes = None if r.modes is None else {
         "moving": asdict(r.modes.moving), "switch_rad_s": r.modes.switch_rad_s,
-        "rank": r.modes.rank, "lookback_us": r.modes.lookback_us}
+        "rank": r.modes.rank, "lookback_us": r.modes.lookback_us,
+        "two_sided": r.modes.two_sided, "clip_view": r.modes.clip_view}
     end = {"overall": r.overall(end=True).summary() if r.presets_end else None,
            "presets": {n: _iou_keys(t.summary()) for n, t in r.presets_end.items()}}
     if end["overall"] is not None:
@@ -751,7 +760,9 @@ def run_evaluate(args) -> int:
         for r in runs:
             modes = "" if r.modes is None else (
                 f" (from {r.modes.switch_rad_s:g} rad/s: {r.modes.moving.window_us / 1000:g} ms"
-                f", erosion rank {r.modes.rank})")
+                f", erosion rank {r.modes.rank}"
+                + (", two-sided" if r.modes.two_sided else "")
+                + (", clipped to the end view" if r.modes.clip_view else "") + ")")
             print(f"\nprofile {r.profile}, warp {r.warp}, window {r.params.window_us / 1000:g} ms"
                   + modes)
             print(_preset_table(r))

@@ -277,6 +277,51 @@ def test_mode_windows_follow_the_rate_before_each_window():
         MotionModes(moving, rank=17)
 
 
+def test_time_test_two_sided_and_the_reference_form():
+    from evcollide.golden.params import AlgorithmParams
+    from evcollide.golden.reference import process_window
+    from evcollide.golden.types import Camera
+    from evcollide.host.adaptive import time_test
+    # three pixels: one early (events at 0-1 ms), one in the middle, one late (9-10 ms)
+    ev = make_events([100, 900, 4_900, 5_100, 9_100, 9_900], [2, 2, 5, 5, 8, 8],
+                     [3, 3, 3, 3, 3, 3], [0, 1, 0, 1, 0, 1])
+    cam = Camera(width=12, height=6)
+    params = AlgorithmParams(window_us=10_000, threshold=0.2, morphology="none")
+    im = process_window(ev, 0, np.zeros(3), cam, params, warp="none")
+    one = time_test(im.count, im.time_sum, 0.2, 10_000)
+    assert np.array_equal(one, im.score_mask), "one-sided test differs from the reference"
+    assert np.argwhere(one).tolist() == [[3, 8]], np.argwhere(one)
+    two = time_test(im.count, im.time_sum, 0.2, 10_000, two_sided=True)
+    assert np.argwhere(two).tolist() == [[3, 2], [3, 8]], np.argwhere(two)
+    # the middle pixel fails both; an empty window passes nothing
+    assert not time_test(np.zeros((2, 2)), np.zeros((2, 2)), 0.0, 10_000, True).any()
+
+
+def test_end_view_box_clips_the_side_that_leaves_the_view():
+    from evcollide.golden.params import profile
+    from evcollide.golden.types import Camera
+    from evcollide.host.adaptive import end_view_box
+    cam = Camera(width=240, height=180, fx=200.0, fy=200.0, cx=120.0, cy=90.0)
+    p = profile("rotating_open")                  # 20 ms, warp to the window start
+    assert end_view_box(0, 20_000, np.zeros(3), cam, p) == (0.0, 239.0, 0.0, 179.0)
+    # a yaw: the scene moves sideways by f * w * W * (1 + (x - cx)**2 / f**2) over the window,
+    # 8 px at the centre, 10.9 px at a corner (200 * 2 * 0.02 * 1.36); one vertical border
+    # loses those columns, the other none; the rows lose at most the corners' small tilt
+    x_lo, x_hi, y_lo, y_hi = end_view_box(0, 20_000, np.array([0.0, 2.0, 0.0]), cam, p)
+    lost = x_lo + (239.0 - x_hi)
+    assert 10.0 < lost < 11.5 and min(x_lo, 239.0 - x_hi) == 0.0, (x_lo, x_hi)
+    assert y_lo < 3.0 and y_hi > 176.0, (y_lo, y_hi)
+
+
+def test_motion_two_sided_clip_view_options(tmp_path):
+    doc = _run(tmp_path, "--preset", "dynamic_1", "--seed", "3", "--duration", "0.06",
+               "--motion-profile", "rotating_open", "--motion-switch", "0", "--motion-rank",
+               "12", "--motion-two-sided", "--motion-clip-view")
+    modes = doc["runs"][0]["modes"]
+    assert modes["two_sided"] is True and modes["clip_view"] is True, modes
+    assert doc["presets"]["dynamic_1"]["windows"] == 3, doc["presets"]["dynamic_1"]
+
+
 def test_motion_profile_option(tmp_path):
     doc = _run(tmp_path, "--preset", "dynamic_object_1", "--seed", "3", "--duration", "0.1",
                "--motion-profile", "rotating_open", "--motion-rank", "12")
