@@ -4,6 +4,8 @@
   ``i_stream`` / ``o_stream`` members of one payload shape (as Glasgow's ``Queue``). Its output
   is registered (the buffered FIFO's read data comes from a register), so it also cuts the
   combinational ``ready`` path between the blocks it joins.
+* :class:`StreamRegister`: one register stage between two streams (the payload leaves a
+  flip-flop; for a source whose data comes straight from an EBR's slow clock-to-output).
 * :func:`sat_add`: a saturating counter update expression.
 """
 
@@ -15,7 +17,7 @@ from amaranth.lib.wiring import In, Out
 
 from .checks import check_int, reject
 
-__all__ = ["StreamFIFO", "sat_add"]
+__all__ = ["StreamFIFO", "StreamRegister", "sat_add"]
 
 
 def sat_add(counter: Signal, inc) -> Value:
@@ -34,6 +36,9 @@ class StreamFIFO(wiring.Component):
     - latency: a payload written on clock n can leave on clock n + 1 at the earliest
       (``SyncFIFOBuffered``'s output register).
     - ``level``: entries held (0 .. depth), for credit-based flow control upstream.
+    - rate: one payload a clock needs ``depth`` >= 3; with 1 or 2 the FIFO is full while its
+      output register holds a payload and takes one every two clocks
+      (tests/test_hdl_streams.py).
     """
 
     def __init__(self, shape, depth: int):
@@ -67,4 +72,34 @@ class StreamFIFO(wiring.Component):
             q.r_en.eq(self.o_stream.ready),
             self.level.eq(q.level),
         ]
+        return m
+
+
+class StreamRegister(wiring.Component):
+    """One register stage from ``i_stream`` to ``o_stream`` (payload ``shape``).
+
+    ``o_stream.payload`` / ``valid`` are flip-flops; ``i_stream.ready = ~o_stream.valid |
+    o_stream.ready`` (one gate). One payload a clock when the sink takes one a clock; latency
+    one clock; backpressure holds the register, nothing is lost.
+    """
+
+    def __init__(self, shape):
+        try:
+            Shape.cast(shape)
+        except TypeError:
+            raise reject(self, TypeError(f"StreamRegister shape must be shape-castable, "
+                                         f"not {shape!r}")) from None
+        super().__init__({
+            "i_stream": In(stream.Signature(shape)),
+            "o_stream": Out(stream.Signature(shape)),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        i, o = self.i_stream, self.o_stream
+        m.d.comb += i.ready.eq(~o.valid | o.ready)
+        with m.If(o.ready):
+            m.d.sync += o.valid.eq(0)
+        with m.If(i.valid & i.ready):
+            m.d.sync += [o.valid.eq(1), o.payload.eq(i.payload)]
         return m

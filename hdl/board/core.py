@@ -49,7 +49,7 @@ from evcollide.host.board import BOARD_COUNTERS
 from ..checks import check_int, reject
 from ..evt3_decoder import Evt3Decoder
 from ..pipeline import EventPipeline
-from ..streams import StreamFIFO, sat_add
+from ..streams import StreamFIFO, StreamRegister, sat_add
 from ..uart import UARTRx, UARTTx
 from .adapter import TimeClamp
 from .link import LinkRx, LinkTx
@@ -188,7 +188,11 @@ class BoardCore(wiring.Component):
         m.submodules.mask_fifo = mf = StreamFIFO(pipe.layouts.mask_word, 4)
         wiring.connect(m, pipe.o_stream, mf.i_stream)
         wiring.connect(m, mf.o_stream, ltx.i_stream)
-        wiring.connect(m, ltx.o_stream, utx.i_stream)
+        # the link FIFO's bytes come from its EBR (5.8 ns clock-to-output): a register before
+        # the UART's shift register (the 98.1 MHz davis240 build's critical path)
+        m.submodules.tx_reg = txr = StreamRegister(8)
+        wiring.connect(m, ltx.o_stream, txr.i_stream)
+        wiring.connect(m, txr.o_stream, utx.i_stream)
         m.d.comb += [ltx.origin.eq(clamp.origin), ltx.origin_strobe.eq(clamp.origin_strobe),
                      ltx.info_request.eq(lrx.info_request), ltx.started.eq(clamp.origin_valid)]
 
