@@ -26,11 +26,18 @@ A ``CLOSE`` carries ``window`` (k), ``events_in`` (events that entered window k)
 and ``overflow`` (pulses on ``i_overflow`` during window k: events the top level dropped
 before the WindowClock because its input FIFO was full), all saturating at ``status_bits``.
 
-Timing: two register stages (window decision, then the ``tau`` multiply), one item a clock
-(the decision compares the input time with the window's start and end registers, with the
-end's wrap flag, in parallel);
-latency two clocks from input transfer to output valid; ``ready`` follows the output's
-``ready`` through both stages (no internal stall). A ``CLOSE`` takes one clock of the input.
+Timing: three register stages (the head item with its window test, the decision, then the
+``tau`` multiply), one item a clock. The head register P holds the next input item with two
+flags computed as it loads: ``late`` (its time is outside the open window: the input time
+compared with the window's start and end registers, and the end's wrap flag, side by side)
+and ``bad`` (coordinates outside the frame). The decision (close, emit, consume) then starts
+from flip-flops: the compare's carry chain ends at a register instead of driving the input's
+``ready`` and the window registers' enables (the critical path of a full davis240 build,
+docs/board.md). Whenever the window changes (a ``CLOSE``, or the first event setting
+``t_start``) the flag is stale and is recomputed from P on the next clock, so a ``CLOSE``
+takes two clocks and the first event one bubble; events inside a window flow one a clock.
+Latency three clocks from input transfer to output valid; ``ready`` follows the output's
+``ready`` through the stages (no other stall).
 """
 
 from __future__ import annotations
@@ -106,36 +113,58 @@ class WindowClock(wiring.Component):
         # board top's critical path); dt's subtraction only feeds a register.
         t_end = Signal(lay.t_bits)
         wrapped = Signal()
+
+        def outside(t):
+            in_window = Mux(wrapped, (t >= t_start) | (t < t_end),
+                            (t >= t_start) & (t < t_end))
+            return started & ~in_window
+
+        # Head register P: the next item, its window test and its frame test (see the module
+        # docstring). ``p_fresh``: ``p_late`` holds for the open window (false for the clock
+        # after the window changed, when it is recomputed from P).
+        p_valid = Signal()
+        p_item = Signal(lay.event_in)
+        p_late = Signal()
+        p_bad = Signal()
+        p_fresh = Signal()
+        window_moves = Signal()
+        take = Signal()
+        load = Signal()
+        m.d.comb += [i.ready.eq(~p_valid | take), load.eq(i.valid & i.ready)]
+        m.d.sync += [p_late.eq(Mux(load, outside(i.payload.t), outside(p_item.t))),
+                     p_fresh.eq(~window_moves)]
+        with m.If(take):
+            m.d.sync += p_valid.eq(0)
+        with m.If(load):
+            m.d.sync += [p_valid.eq(1), p_item.eq(i.payload),
+                         p_bad.eq((i.payload.x >= cfg.width) | (i.payload.y >= cfg.height))]
+
+        t_in = p_item.t
         diff = Signal(lay.t_bits)
+        m.d.comb += diff.eq(t_in - t_start)
+        decide = Signal()
         late = Signal()
-        bad_xy = Signal()
-        t_in = i.payload.t
-        in_window = Mux(wrapped, (t_in >= t_start) | (t_in < t_end),
-                        (t_in >= t_start) & (t_in < t_end))
-        m.d.comb += [
-            diff.eq(t_in - t_start),
-            late.eq(started & ~in_window),
-            bad_xy.eq((i.payload.x >= cfg.width) | (i.payload.y >= cfg.height)),
-        ]
-        is_event = i.payload.kind == InputKind.EVENT
-        # The item is consumed unless it first closes the open window.
-        m.d.comb += i.ready.eq(a_ok & ~late)
+        bad_xy = p_bad
+        m.d.comb += [decide.eq(p_valid & p_fresh & a_ok), late.eq(p_late),
+                     take.eq(decide & ~late)]
+        is_event = p_item.kind == InputKind.EVENT
 
         # The event's dt, as stage A loads it, also goes to the tau multiply's own register on
         # the board (the DSP's input register: see .dsp.product_of_register), so stage B's
         # tau = (dt * M) >> SHIFT starts from a register next to the multiplier.
         dt_next = Mux(started, diff, 0)[:lay.dt_bits]
-        load_event = i.valid & i.ready & is_event & ~bad_xy
+        load_event = take & is_event & ~bad_xy
         m_const = Const(cfg.time_mult, unsigned(max(1, cfg.time_mult.bit_length())))
         fits = max(lay.dt_bits + 1, len(m_const) + 1) <= DSP_OPERAND_BITS
         prod = product_of_register(
             m, "tau_prod", a_item.data.event.dt, dt_next, load_event, m_const,
             unsigned(lay.dt_bits + len(m_const)), self._mult if fits else "fabric")
 
+        m.d.comb += window_moves.eq((decide & late) | (take & is_event & ~started))
         ovf_inc = self.i_overflow
         with m.If(a_ok):
             m.d.sync += a_valid.eq(0)
-        with m.If(a_ok & i.valid & late):
+        with m.If(decide & late):
             # Close window k; the item stays at the input for window k + 1.
             m.d.sync += [
                 a_valid.eq(1),
@@ -153,7 +182,7 @@ class WindowClock(wiring.Component):
             ]
         with m.Else():
             m.d.sync += ovf_cnt.eq(sat_add(ovf_cnt, ovf_inc))
-            with m.If(i.valid & i.ready & is_event):
+            with m.If(take & is_event):
                 m.d.sync += ev_cnt.eq(sat_add(ev_cnt, 1))
                 with m.If(~started):
                     m.d.sync += [started.eq(1), t_start.eq(t_in),
@@ -164,8 +193,8 @@ class WindowClock(wiring.Component):
                     m.d.sync += [
                         a_valid.eq(1),
                         a_item.kind.eq(ItemKind.EVENT),
-                        a_item.data.event.x.eq(i.payload.x),
-                        a_item.data.event.y.eq(i.payload.y),
+                        a_item.data.event.x.eq(p_item.x),
+                        a_item.data.event.y.eq(p_item.y),
                         # The first event has dt = 0 (it sets t_start).
                         a_item.data.event.dt.eq(dt_next),
                         a_item.data.event.tau.eq(0),
