@@ -9,13 +9,17 @@ lane holds bits ``[lo, lo + bits)`` of every cell; block ``b`` of a lane holds a
 
 Read timing (latency :data:`BANK_LATENCY` = 4, free-running, one read a clock): the address
 presented during clock ``t`` is captured by every block's synchronous read port; the blocks'
-outputs are registered twice (``t + 1``: a register next to the EBR; ``t + 2``: one near the
-lane multiplexer); during ``t + 3`` each lane's block multiplexer (selected by the delayed block
-index) is registered; ``rd_data`` during ``t + 4`` is the cell as it was before the writes
+outputs are registered (``t + 1``: a register next to the EBR), then multiplexed by a
+registered tree selected by the delayed block index: ``t + 2`` one register per group of
+:data:`GROUP` neighbouring blocks (their 8:1 multiplexer), ``t + 3`` the lane's register (the
+groups' multiplexer); ``rd_data`` during ``t + 4`` is the cell as it was before the writes
 presented during ``t`` (given no write of the same address in that clock, see below). This is
-DESIGN.md's registered-output, registered-mux structure plus one register: its first
-place-and-route with one register behind each EBR (nextpnr, LFE5U-85F) was limited at 92-95
-MHz by the EBR's 5.8 ns clock-to-output followed by the route to that register.
+DESIGN.md's registered-output, registered-mux structure. Its first place-and-route with one
+register behind each EBR and one flat multiplexer (nextpnr, LFE5U-85F) was limited at 92-95
+MHz by the EBR's 5.8 ns clock-to-output followed by the route to that register; a second
+register per block then fixed that, but left every block's 18 wires converging on one
+88-input multiplexer per lane in davis346 (191 of 208 EBR): that build did not finish routing.
+The tree sends 18 wires a group instead, and holds 1/8 of the registers.
 
 Write (latency :data:`BANK_WRITE_LATENCY` = 1, one write a clock): ``wr_addr``, ``wr_data`` and
 ``wr_en`` presented during clock ``t`` are registered (the enable already decoded per block, one
@@ -60,6 +64,9 @@ __all__ = ["BANK_LATENCY", "BANK_WRITE_LATENCY", "PRIMITIVES", "Bank"]
 
 BANK_LATENCY = 4
 BANK_WRITE_LATENCY = 1
+#: Blocks per first-level group of the registered read multiplexer (a power of two).
+GROUP = 8
+GROUP_BITS = GROUP.bit_length() - 1
 #: Memory implementations: ``"memory"`` (``lib.memory.Memory``, portable, simulates) and
 #: ``"dp16kd"`` (an ECP5 ``DP16KD`` instance per block with its output register in use).
 PRIMITIVES = ("memory", "dp16kd")
@@ -197,18 +204,16 @@ class Bank(wiring.Component):
             sel2 = Signal(sel_bits, name=f"l{li}_sel2", reset_less=True)
             sel3 = Signal(sel_bits, name=f"l{li}_sel3", reset_less=True)
             m.d.sync += [sel1.eq(self.rd_addr >> shift), sel2.eq(sel1), sel3.eq(sel2)]
-            regs = []
+            q1s = []
             for b in range(n_blocks):
                 bd = min(depth, self._pixels - b * depth)
                 we = Signal(name=f"l{li}_b{b}_we")
                 m.d.sync += we.eq(self.wr_en & ((self.wr_addr >> shift) == b))
-                # Two reset-less registers behind each EBR: the first can sit next to the
-                # block (the EBR's clock-to-output alone is 5.8 ns on ECP5 without its output
-                # register), the second next to the lane multiplexer, so neither the long
-                # route across the die nor the multiplexer shares a clock with that delay.
-                # With the DP16KD primitive the first is the block's own output register.
+                # A reset-less register behind each EBR (the EBR's clock-to-output alone is
+                # 5.8 ns on ECP5 without its output register), so neither the route nor the
+                # multiplexer below shares a clock with that delay. With the DP16KD
+                # primitive it is the block's own output register.
                 q1 = Signal(bits, name=f"l{li}_b{b}_q1", reset_less=True)
-                q2 = Signal(bits, name=f"l{li}_b{b}_q2", reset_less=True)
                 if self._primitive == "dp16kd":
                     _dp16kd(m, f"l{li}_b{b}", depth, bits,
                             self.rd_addr[:shift] if shift else Const(0, 1),
@@ -225,13 +230,30 @@ class Bank(wiring.Component):
                         wr.en.eq(we),
                     ]
                     m.d.sync += q1.eq(rd.data)
-                m.d.sync += q2.eq(q1)
-                regs.append(q2)
+                q1s.append(q1)
+            # The block multiplexer as a registered tree: groups of GROUP neighbouring blocks
+            # are multiplexed into one register each (the second register of the read path),
+            # then the groups into the lane's output register.
+            groups = []
+            for g in range(0, n_blocks, GROUP):
+                q2 = Signal(bits, name=f"l{li}_g{g // GROUP}_q2", reset_less=True)
+                members = q1s[g:g + GROUP]
+                if len(members) == 1:
+                    m.d.sync += q2.eq(members[0])
+                else:
+                    with m.Switch(sel2[:GROUP_BITS]):
+                        for j, r in enumerate(members):
+                            with m.Case(j):
+                                m.d.sync += q2.eq(r)
+                groups.append(q2)
             q = Signal(bits, name=f"l{li}_q", reset_less=True)
-            with m.Switch(sel3):
-                for b, r in enumerate(regs):
-                    with m.Case(b):
-                        m.d.sync += q.eq(r)
+            if len(groups) == 1:
+                m.d.sync += q.eq(groups[0])
+            else:
+                with m.Switch(sel3[GROUP_BITS:]):
+                    for g, r in enumerate(groups):
+                        with m.Case(g):
+                            m.d.sync += q.eq(r)
             lane_out.append(q)
             lo += bits
         if self._poison:

@@ -188,8 +188,10 @@ class DP16KDModel(Elaboratable):
 
 
 @pytest.mark.parametrize("lanes", [((1024, 18), (4096, 4), (16384, 1)), ((32, 18), (64, 18)),
-                                   None])
+                                   ((8, 18), (16, 18)), None])
 def test_dp16kd_banks_equal_golden(monkeypatch, lanes):
+    # ((8, 18), (16, 18)): 24 and 12 blocks, so the read multiplexer tree has three and two
+    # groups (hdl/bank.py, GROUP = 8), the last one partial
     # The board's banks (DP16KD instances, hdl/bank.py) with a behavioural model of the
     # primitive: same results and timing as the portable Memory banks.
     import evcollide.hdl.bank as bank_mod
