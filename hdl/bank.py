@@ -77,6 +77,20 @@ PRIMITIVES = ("memory", "dp16kd")
 _DP16KD_MODE = {1024: (18, 4), 2048: (9, 3), 4096: (4, 2), 8192: (2, 1), 16384: (1, 0)}
 
 
+def _mux_tree(values, sel):
+    """``values[sel]`` as a balanced tree of 2:1 multiplexers on the bits of ``sel`` (the
+    largest power of two below the length on one side), so its depth is ``ceil(log2(n))``
+    levels whatever the synthesis makes of a ``Switch`` (a flat 43-way ``Switch`` became a
+    chain of seven LUTs, the critical path of a davis240 build). An index beyond the values
+    gives one of them (the callers never present one)."""
+    n = len(values)
+    if n == 1:
+        return values[0]
+    top = (n - 1).bit_length() - 1
+    half = 1 << top
+    return Mux(sel[top], _mux_tree(values[half:], sel), _mux_tree(values[:half], sel))
+
+
 def _dp16kd(m, name, depth, bits, rd_addr, wr_addr, wr_data, wr_en, rd_q):
     """One memory block of ``depth`` x ``bits`` as DP16KD primitives side by side (one unless
     ``bits`` exceeds the mode's width): port A writes, port B reads with ``REGMODE_B =
@@ -237,23 +251,10 @@ class Bank(wiring.Component):
             groups = []
             for g in range(0, n_blocks, GROUP):
                 q2 = Signal(bits, name=f"l{li}_g{g // GROUP}_q2", reset_less=True)
-                members = q1s[g:g + GROUP]
-                if len(members) == 1:
-                    m.d.sync += q2.eq(members[0])
-                else:
-                    with m.Switch(sel2[:GROUP_BITS]):
-                        for j, r in enumerate(members):
-                            with m.Case(j):
-                                m.d.sync += q2.eq(r)
+                m.d.sync += q2.eq(_mux_tree(q1s[g:g + GROUP], sel2[:GROUP_BITS]))
                 groups.append(q2)
             q = Signal(bits, name=f"l{li}_q", reset_less=True)
-            if len(groups) == 1:
-                m.d.sync += q.eq(groups[0])
-            else:
-                with m.Switch(sel3[GROUP_BITS:]):
-                    for g, r in enumerate(groups):
-                        with m.Case(g):
-                            m.d.sync += q.eq(r)
+            m.d.sync += q.eq(_mux_tree(groups, sel3[GROUP_BITS:]))
             lane_out.append(q)
             lo += bits
         if self._poison:
