@@ -80,7 +80,7 @@ class _Morph4x4(wiring.Component):
 
         # Line buffer: lb[c] = (h(r-1, c), h(r-2, c), h(r-3, c)) in bits 0, 1, 2 for the row r of
         # the next h sample in column c. The read port is asynchronous and its address comes
-        # straight from registers (the flush column while flushing, else the next h sample's
+        # straight from a register (the flush column while flushing, else the next h sample's
         # column), so the stall decision never reaches the memory's address: the memory maps
         # to LUT RAM (TRELLIS_DPR16X4, read combinational) and its data feeds only the output
         # and write-data logic. A read sees the memory before this clock's write, which is what
@@ -208,7 +208,13 @@ class _Morph4x4(wiring.Component):
             fc_last.eq(fc_next == W - 1),
             fc_p1.eq(Mux(fc_next == W - 1, 0, fc_next + 1)),
         ]
-        m.d.comb += rd.addr.eq(Mux(fl, fc, hc))
+        # The read address is its own register, loaded with what ``Mux(fl, fc, hc)`` will be
+        # (the same value a clock later), so the LUT RAM's address pins hang straight off
+        # flip-flops (the 96.4 MHz davis346 build's critical path ran fc -> that multiplexer ->
+        # the LUT RAM read -> the write data).
+        rd_addr = Signal(range(W), name="rd_addr")
+        m.d.sync += rd_addr.eq(Mux(fl_next, fc_next, hc_next))
+        m.d.comb += rd.addr.eq(rd_addr)
 
         # --- output register and skid register --------------------------------------------
         # v_emit happens only while the skid register is empty. An output made while ``o``
