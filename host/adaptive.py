@@ -218,9 +218,8 @@ def end_view_box(t_start_us: int, t_end_us: int, omega_cam, camera, params: Algo
     four frame corners at ``t_end - 1``, warped as events are, bound it; intersected with the
     frame). With no rotation it is the whole frame."""
     from evcollide.golden.reference import warp_window
-    from evcollide.golden.types import EVENT_DTYPE as _DT
     w, h = int(camera.width), int(camera.height)
-    c = np.zeros(4, dtype=_DT)
+    c = np.zeros(4, dtype=EVENT_DTYPE)
     c["x"] = [0, w - 1, 0, w - 1]
     c["y"] = [0, 0, h - 1, h - 1]
     c["t"] = int(t_end_us) - 1
