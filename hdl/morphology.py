@@ -37,7 +37,7 @@ Timing:
 from __future__ import annotations
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal
-from amaranth.lib import data, stream, wiring
+from amaranth.lib import stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -80,24 +80,16 @@ class _Morph4x4(wiring.Component):
 
         # Line buffer: lb[c] = (h(r-1, c), h(r-2, c), h(r-3, c)) in bits 0, 1, 2 for the row r of
         # the next h sample in column c. The read port is asynchronous and its address comes
-        # straight from a register (the flush column while flushing, else the next h sample's
+        # straight from registers (the flush column while flushing, else the next h sample's
         # column), so the stall decision never reaches the memory's address: the memory maps
         # to LUT RAM (TRELLIS_DPR16X4, read combinational) and its data feeds only the output
-        # and write-data logic. A column's read-modify-write (read h rows r-1..r-3, write
-        # r..r-2) reads the column as the previous row left it; the flush column is never the
-        # column written (the flush stays ahead of the next frame's row-0 writes), and
-        # no_rw_check spares synthesis any collision logic (see hdl/bank.py).
+        # and write-data logic. A read sees the memory before this clock's write, which is what
+        # a column's read-modify-write (read h rows r-1..r-3, write r..r-2) needs; the flush
+        # column is never the column written (the flush stays ahead of the next frame's row-0
+        # writes), and no_rw_check spares synthesis any collision logic (see hdl/bank.py).
         m.submodules.lb = lb = Memory(shape=3, depth=W, init=[], attrs={"no_rw_check": 1})
-        wport = lb.write_port()
+        wr = lb.write_port()
         rd = lb.read_port(domain="comb")
-        # The write is registered and lands one clock late (the LUT RAM's write-data pins then
-        # hang off flip-flops: the 97.9 MHz davis346 build's critical path ran from the read
-        # through the new column's logic into them). No read needs it sooner: the next read of
-        # a written column is the next row's, at least ``width`` >= 2 clocks on, and the reads
-        # in between are of other columns (the next h sample's, or the flush column, which
-        # stays ahead of the columns written).
-        wr = Signal(data.StructLayout({"addr": range(W), "data": 3, "en": 1}))
-        m.d.sync += [wport.addr.eq(wr.addr), wport.data.eq(wr.data), wport.en.eq(wr.en)]
 
         # Input position of the next input pixel.
         r_in = Signal(range(H))
@@ -216,13 +208,7 @@ class _Morph4x4(wiring.Component):
             fc_last.eq(fc_next == W - 1),
             fc_p1.eq(Mux(fc_next == W - 1, 0, fc_next + 1)),
         ]
-        # The read address is its own register, loaded with what ``Mux(fl, fc, hc)`` will be
-        # (the same value a clock later), so the LUT RAM's address pins hang straight off
-        # flip-flops (the 96.4 MHz davis346 build's critical path ran fc -> that multiplexer ->
-        # the LUT RAM read -> the write data).
-        rd_addr = Signal(range(W), name="rd_addr")
-        m.d.sync += rd_addr.eq(Mux(fl_next, fc_next, hc_next))
-        m.d.comb += rd.addr.eq(rd_addr)
+        m.d.comb += rd.addr.eq(Mux(fl, fc, hc))
 
         # --- output register and skid register --------------------------------------------
         # v_emit happens only while the skid register is empty. An output made while ``o``
