@@ -210,6 +210,10 @@ def _motion_modes(args):
     """The :class:`~evcollide.host.adaptive.MotionModes` of ``--motion-profile``, or None."""
     name = getattr(args, "motion_profile", None)
     if name is None:
+        for flag in ("motion_two_sided", "motion_clip_view"):
+            if getattr(args, flag, False):
+                raise InputError.option("--" + flag.replace("_", "-"),
+                                        "needs --motion-profile")
         return None
     from evcollide.golden.params import PROFILES
     from evcollide.host.adaptive import MotionModes

@@ -313,6 +313,14 @@ def test_end_view_box_clips_the_side_that_leaves_the_view():
     assert y_lo < 3.0 and y_hi > 176.0, (y_lo, y_hi)
 
 
+def test_motion_options_are_refused_where_they_would_do_nothing(capsys):
+    assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
+                 "--motion-clip-view"]) == 2
+    assert "--motion-clip-view: needs --motion-profile" in capsys.readouterr().err
+    assert main(["detect", "nowhere.aedat4", "--motion-profile", "rotating"]) == 2
+    assert "detect does not run them" in capsys.readouterr().err
+
+
 def test_motion_two_sided_clip_view_options(tmp_path):
     doc = _run(tmp_path, "--preset", "dynamic_1", "--seed", "3", "--duration", "0.06",
                "--motion-profile", "rotating_open", "--motion-switch", "0", "--motion-rank",
