@@ -37,7 +37,7 @@ Timing:
 from __future__ import annotations
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal
-from amaranth.lib import stream, wiring
+from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -51,6 +51,8 @@ class _Morph4x4(wiring.Component):
 
     _fill: int
     _name: str
+    #: Widths above this register the line buffer's read address and write (see elaborate).
+    REGISTERED_FROM = 256
 
     def __init__(self, width: int, height: int):
         self._width = check_int(self, "width", width, 2)
@@ -90,6 +92,23 @@ class _Morph4x4(wiring.Component):
         m.submodules.lb = lb = Memory(shape=3, depth=W, init=[], attrs={"no_rw_check": 1})
         wr = lb.write_port()
         rd = lb.read_port(domain="comb")
+        # Rows wider than REGISTERED_FROM columns (the LUT RAM then spans more than 16
+        # TRELLIS_DPR16X4 blocks, and its read multiplexer more levels) register the line
+        # buffer's read address and write: the address is loaded with what ``Mux(fl, fc, hc)``
+        # will be, and the write lands one clock late. No read needs it sooner: the next read
+        # of a written column is the next row's, at least ``width`` >= 2 clocks on, and the
+        # reads in between are of other columns (the next h sample's, or the flush column,
+        # which stays ahead of the columns written). Same results at every width (the tests
+        # run both forms); davis346's builds had their critical path through this read ->
+        # new column -> write (docs/board.md). Narrower rows keep the combinational form, whose
+        # davis240 build is the one that meets 100 MHz.
+        registered = W > self.REGISTERED_FROM
+        # ``w``: what the stage writes this clock (the port itself, or its register)
+        if registered:
+            w = Signal(data.StructLayout({"addr": range(W), "data": 3, "en": 1}), name="wq")
+            m.d.sync += [wr.addr.eq(w.addr), wr.data.eq(w.data), wr.en.eq(w.en)]
+        else:
+            w = wr
 
         # Input position of the next input pixel.
         r_in = Signal(range(H))
@@ -181,12 +200,12 @@ class _Morph4x4(wiring.Component):
             m.d.comb += hc_next.eq(hc_p1)
             with m.If(hc_last):
                 m.d.comb += hr_next.eq(Mux(hr == H - 1, 0, hr + 1))
-            m.d.comb += [wr.addr.eq(hc), wr.en.eq(1)]
+            m.d.comb += [w.addr.eq(hc), w.en.eq(1)]
             with m.If(hr0):
-                m.d.comb += wr.data.eq(Cat(h_val, fill, fill))
+                m.d.comb += w.data.eq(Cat(h_val, fill, fill))
             with m.Else():
                 m.d.comb += [
-                    wr.data.eq(Cat(h_val, b0, b1)),
+                    w.data.eq(Cat(h_val, b0, b1)),
                     v_emit.eq(1),
                     v_val.eq(self._op(b0, b1, b2, h_val)),
                 ]
@@ -208,7 +227,12 @@ class _Morph4x4(wiring.Component):
             fc_last.eq(fc_next == W - 1),
             fc_p1.eq(Mux(fc_next == W - 1, 0, fc_next + 1)),
         ]
-        m.d.comb += rd.addr.eq(Mux(fl, fc, hc))
+        if registered:
+            rd_addr = Signal(range(W), name="rd_addr")
+            m.d.sync += rd_addr.eq(Mux(fl_next, fc_next, hc_next))
+            m.d.comb += rd.addr.eq(rd_addr)
+        else:
+            m.d.comb += rd.addr.eq(Mux(fl, fc, hc))
 
         # --- output register and skid register --------------------------------------------
         # v_emit happens only while the skid register is empty. An output made while ``o``

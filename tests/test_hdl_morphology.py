@@ -1,13 +1,24 @@
-"""Erode4x4 / Dilate4x4 against their golden twins, bit-exact, several frames back to back."""
+"""Erode4x4 / Dilate4x4 against their golden twins, bit-exact, several frames back to back.
+
+Every test runs both forms of the line buffer: combinational (rows up to
+``REGISTERED_FROM`` columns) and registered read address and write (wider rows), the latter
+by lowering the threshold below the test widths."""
 
 import numpy as np
 import pytest
 
 from evcollide.golden.morphology import dilate4x4, erode4x4
-from evcollide.hdl.morphology import Dilate4x4, Erode4x4
+from evcollide.hdl.morphology import Dilate4x4, Erode4x4, _Morph4x4
 from evcollide.hdl.testbench import Pacing, run_simulation, stream_collect, stream_send
 
 BLOCKS = {"erode": (Erode4x4, erode4x4), "dilate": (Dilate4x4, dilate4x4)}
+
+
+@pytest.fixture(params=["combinational", "registered"], autouse=True)
+def line_buffer_form(request, monkeypatch):
+    if request.param == "registered":
+        monkeypatch.setattr(_Morph4x4, "REGISTERED_FROM", 1)
+    return request.param
 
 
 def run_frames(kind, frames, width, height, src=None, snk=None, gap=0):
