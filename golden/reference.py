@@ -118,6 +118,24 @@ def warp_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
     raise ValueError(f"warp must be one of {', '.join(WARPS)}, not {warp!r}")
 
 
+def time_test(ts_act: np.ndarray, c_act: np.ndarray, n_tot: int, s_tot: int, thr: float,
+              window_us: int, two_sided: bool = False) -> np.ndarray:
+    """The time test of pixels with events (``count`` ``c_act`` > 0, integer sums of ``t -
+    t_start`` ``ts_act``; window totals ``n_tot`` > 0 and ``s_tot``): ``(mean - global mean) / W
+    > thr`` as ``tsum * N - S * c > thr * W * c * N`` (exact integers while they fit), or with
+    ``two_sided`` also ``(global mean - mean) / W > thr`` (a prototype lever,
+    host/adaptive.py)."""
+    rhs = thr * window_us * c_act.astype(np.float64) * n_tot
+    if s_tot * n_tot < _INT_LIMIT:
+        lhs = ts_act * n_tot - s_tot * c_act  # exact integers
+    else:
+        lhs = ts_act.astype(np.float64) * n_tot - float(s_tot) * c_act
+    ok = lhs > rhs
+    if two_sided:
+        ok |= -lhs > rhs
+    return ok
+
+
 def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
                    params: AlgorithmParams, warp: str = "pinhole", t_origin_us: int = 0,
                    omega_seed=None) -> WindowImages:
@@ -172,12 +190,7 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
     if n_tot:
         g_mean = s_tot / n_tot
         score[act] = (ts_act / c_act - g_mean) / window_us
-        rhs = thr * window_us * c_act.astype(np.float64) * n_tot
-        if s_tot * n_tot < _INT_LIMIT:
-            lhs = ts_act * n_tot - s_tot * c_act  # exact integers
-        else:
-            lhs = ts_act.astype(np.float64) * n_tot - float(s_tot) * c_act
-        time_flat[act] = lhs > rhs
+        time_flat[act] = time_test(ts_act, c_act, n_tot, s_tot, thr, window_us)
     else:
         g_mean = float("nan")
     score = score.reshape(gh, gw)

@@ -193,21 +193,21 @@ class MotionModes:
 
 def time_test(count: np.ndarray, time_sum: np.ndarray, thr: float, window_us: int,
               two_sided: bool = False) -> np.ndarray:
-    """The float reference's time test from a window's ``count`` and ``time_sum`` (sums of
-    ``t - t_start`` in us): a pixel with events passes when ``(mean - global mean) / W > thr``
-    (the reference's integer form ``tsum * N - S * c > thr * W * c * N``), or, ``two_sided``,
-    also when ``(global mean - mean) / W > thr``. An empty window passes nothing."""
-    c = np.asarray(count, dtype=np.float64)
-    ts = np.asarray(time_sum, dtype=np.float64)
-    n_tot, s_tot = float(c.sum()), float(ts.sum())
+    """The float reference's time test (:func:`evcollide.golden.reference.time_test`) on a
+    window's ``count`` and ``time_sum`` images (sums of ``t - t_start`` in us): a pixel with
+    events passes when ``(mean - global mean) / W > thr``, or, ``two_sided``, also when
+    ``(global mean - mean) / W > thr``. An empty window passes nothing."""
+    from evcollide.golden.reference import time_test as reference_test
+    c = np.asarray(count).astype(np.int64)
+    ts = np.rint(np.asarray(time_sum, dtype=np.float64)).astype(np.int64)
+    ok = np.zeros(c.shape, dtype=bool)
+    n_tot, s_tot = int(c.sum()), int(ts.sum())
     if n_tot == 0:
-        return np.zeros(c.shape, dtype=bool)
-    lhs = ts * n_tot - s_tot * c
-    rhs = float(thr) * int(window_us) * c * n_tot
-    ok = lhs > rhs
-    if two_sided:
-        ok |= -lhs > rhs
-    return ok & (c > 0)
+        return ok
+    act = c > 0
+    ok[act] = reference_test(ts[act], c[act], n_tot, s_tot, float(thr), int(window_us),
+                             two_sided)
+    return ok
 
 
 def end_view_box(t_start_us: int, t_end_us: int, omega_cam, camera, params: AlgorithmParams,
