@@ -25,11 +25,11 @@ Structure and timing:
 - A free-running pipeline (no clock enable): an input register (``X0``, ``Y0``, the selected
   coefficients), then each velocity evaluation is 4 register stages (products; sums; ``g``
   products; velocity sums), each stage point 2 or 3 (weights, unless one weight alone: then
-  ``dt * 3`` is an input field; ``dt`` multiply; subtract and round), the output 4 (weights;
-  multiply; round; frame test and address); plus one stage after every product stage with an
+  ``dt * 3`` is an input field; ``dt`` multiply; subtract and round), the output 5 (weights;
+  multiply; round; frame test and the address's pair sums; address); plus one stage after every product stage with an
   operand wider than a DSP (its partial products merged) and one per stage-point clamp that can
-  act. :func:`_plan` counts them (:attr:`latency`): davis240 RK3 28, RK4 (the default profile)
-  42.
+  act. :func:`_plan` counts them (:attr:`latency`): davis240 RK3 29, RK4 (the default profile)
+  43.
 - Credit flow control: the pipeline drains into an output FIFO of ``latency + 4`` entries and an
   item is taken only when pipeline plus FIFO hold fewer than that, so a stalled consumer never
   stalls the pipeline itself and throughput is one item a clock while ``o_stream`` keeps up.
@@ -77,6 +77,14 @@ def _const_mul(v, c: int):
         mag >>= 1
         bit += 1
     return -acc if c < 0 else acc
+
+
+def _sum_tree(values):
+    """The sum of ``values`` as a balanced tree of two-input adders (depth ceil(log2 n))."""
+    while len(values) > 1:
+        values = [values[n] + values[n + 1] if n + 1 < len(values) else values[n]
+                  for n in range(0, len(values), 2)]
+    return values[0]
 
 
 #: Widest signed operand of an ECP5 MULT18X18D, and where a wider operand is cut.
@@ -144,7 +152,7 @@ def _plan(config: PipelineConfig) -> dict:
             plan[f"clamp{k}"] = bounds_nc[f"X{k}"][1] > lx or bounds_nc[f"Y{k}"][1] > ly
             stages += 2 + (single is None) + plan[f"p{k}"] + plan[f"clamp{k}"]
     plan["out"] = max(dt_eff, bounds["kx_out"][0], bounds["ky_out"][0]) > _DSP
-    stages += 4 + plan["out"]
+    stages += 5 + plan["out"]
     plan["latency"] = stages
     return plan
 
@@ -456,13 +464,23 @@ class WarpUnit(wiring.Component):
         bs = cfg.binning_shift
         cb = max(1, (cfg.acc_width - 1).bit_length())
         rb = max(1, (cfg.acc_height - 1).bit_length())
-        # Frame test and address in one stage: the address is a constant multiply (shifts and
-        # adds) of the binned row plus the column, a short adder beside the compares.
+        # Frame test and address in two stages. The address, the binned row times the row
+        # length plus the column, is a sum of shifted copies of the row (one per set bit of
+        # ``acc_width``) and the column: the first stage adds them in pairs beside the
+        # compares, the second adds the pair sums as a balanced tree (davis346's 346 has five
+        # set bits: six terms in one stage were a chain of adders, its critical path at 98
+        # MHz). Every partial sum is taken modulo 2**addr_bits, as the address itself.
+        row = yw[bs:bs + rb]
+        terms = [row << b for b in range(cfg.acc_width.bit_length())
+                 if cfg.acc_width >> b & 1] + [xw[bs:bs + cb]]
+        ash = unsigned(lay.addr_bits)
+        pairs = {f"a{n}": (_sum_tree(terms[n:n + 2]), ash) for n in range(0, len(terms), 2)}
         st = stage(st, {
             "inside": ((xw >= 0) & (xw < gw.w_cover) & (yw >= 0) & (yw < gw.h_cover), 1),
-            "addr": (_const_mul(yw[bs:bs + rb], cfg.acc_width) + xw[bs:bs + cb],
-                     unsigned(lay.addr_bits)),
+            **pairs,
         }, drop=("xw", "yw"))
+        st = stage(st, {"addr": (_sum_tree([st[n] for n in pairs]), ash)},
+                   drop=tuple(pairs))
         assert n_stage[0] == self._latency, (n_stage[0], self._latency)
 
         # ---- exit: output FIFO, side FIFO for closes, out-of-frame count -------------------

@@ -194,11 +194,11 @@ def test_throughput_one_event_per_clock():
     span = cyc[first_close + 1:-1]
     assert len(span) == 300 and (np.diff(span) == 1).all(), \
         f"gaps up to {np.diff(span).max()} clocks in the second window"
-    # 1 + 3 * 4 + (2 + 3) + 4 = 22 stages (the first stage point needs no weighted-sum stage:
+    # 1 + 3 * 4 + (2 + 3) + 5 = 23 stages (the first stage point needs no weighted-sum stage:
     # dt * 3 is an input field), plus the second stage point's clamp and the merges of the
     # dt products wider than a DSP (hdl.warp_unit._plan).
     plan = _plan(cfg)
-    assert dut.latency == plan["latency"] == 22 + plan["clamp3"] + sum(
+    assert dut.latency == plan["latency"] == 23 + plan["clamp3"] + sum(
         plan[k] for k in ("p2", "p3", "out")), plan
 
 
