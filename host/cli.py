@@ -323,9 +323,6 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
 # ----------------------------------------------------------------------------- commands
 
 def cmd_detect(args) -> int:
-    if getattr(args, "motion_profile", None) is not None:
-        raise InputError.option("--motion-profile", "the ego-motion modes are a prototype of "
-                                "`evaluate` (presets); detect does not run them")
     params = _params(args)
     rec = _open(args)
     cam = _camera(args, rec)

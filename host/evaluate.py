@@ -46,8 +46,10 @@ NOISE_SWEEP_HZ = (0.0, 0.1, 0.3, 0.5, 1.0, 3.0, 10.0, 30.0)
 
 # ----------------------------------------------------------------------------- options
 
-def add_future_options(p: argparse.ArgumentParser) -> None:
-    """The host-side future-work options of section 6.2.1 (also used by ``detect``)."""
+def add_future_options(p: argparse.ArgumentParser, motion: bool = False) -> None:
+    """The host-side future-work options of section 6.2.1 (also used by ``detect`` and
+    ``cosim``); with ``motion`` also the ego-motion modes' prototype options, which only
+    ``evaluate`` runs (its presets, float engine)."""
     g = p.add_argument_group("future work (host side, docs/evaluation.md)")
     g.add_argument("--activity-us", type=int, default=None, metavar="US",
                    help="background-activity filter: keep an event only if an 8-neighbour "
@@ -61,6 +63,8 @@ def add_future_options(p: argparse.ArgumentParser) -> None:
                    help="adaptive window: shortest window and length quantum (W/4)")
     g.add_argument("--window-max-ms", type=float, default=None,
                    help="adaptive window: longest window (5 W)")
+    if not motion:
+        return
     g.add_argument("--motion-profile", default=None, metavar="NAME",
                    help="ego-motion modes (hardware-request prototype, float engine, "
                         "presets): windows starting while the camera rotates use this "
@@ -147,7 +151,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "noise_hz are set on it)")
     p.add_argument("--sweep-duration", type=float, default=0.3)
     p.add_argument("--quiet", action="store_true", help="tables only, no progress bar")
-    add_future_options(p)
+    add_future_options(p, motion=True)
 
 
 # ----------------------------------------------------------------------------- runs

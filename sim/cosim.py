@@ -349,9 +349,6 @@ def run_cosim(args) -> int:
     if args.adaptive_window is not None:
         raise InputError.option("--adaptive-window", "needs --engine float (the hardware cuts "
                                 "fixed windows); cosim takes the filters only")
-    if getattr(args, "motion_profile", None) is not None:
-        raise InputError.option("--motion-profile", "is a float-engine prototype of "
-                                "evaluate; cosim runs one profile (--profile)")
     rec = _recording(args)
     cam = _camera(args, rec)
     filt = future_config(args, cam, params)["event_filter"]

@@ -114,7 +114,7 @@ def test_cosim_filters_as_detect(recording, tmp_path, capsys):
     (["--activity-us", "0"], "option --activity-us: must be a positive number of "
                              "microseconds, not 0"),
     (["--adaptive-window", "100"], "option --adaptive-window: needs --engine float"),
-    (["--motion-profile", "rotating"], "option --motion-profile: is a float-engine prototype"),
+    (["--motion-profile", "rotating"], "unrecognized arguments: --motion-profile rotating"),
     (["--geometry", "ebr"], "option --geometry: must be one of sim, board, not 'ebr'"),
     (["--overflow", "lossy"], "option --overflow: must be stall or drop, not 'lossy'"),
     (["--warp", "seed"], "option --warp: seed has no hardware form"),

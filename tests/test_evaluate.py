@@ -317,8 +317,13 @@ def test_motion_options_are_refused_where_they_would_do_nothing(capsys):
     assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
                  "--motion-clip-view"]) == 2
     assert "--motion-clip-view: needs --motion-profile" in capsys.readouterr().err
-    assert main(["detect", "nowhere.aedat4", "--motion-profile", "rotating"]) == 2
-    assert "detect does not run them" in capsys.readouterr().err
+    # detect and cosim run no ego-motion modes, so they do not take the options at all.
+    for cmd in ("detect", "cosim"):
+        for opt in (["--motion-profile", "rotating"], ["--motion-two-sided"]):
+            assert main([cmd, "nowhere.aedat4", *opt]) == 2
+            err = capsys.readouterr().err
+            assert "unrecognized arguments: " + " ".join(opt) in err, err
+            assert "Traceback" not in err
 
 
 def test_motion_two_sided_clip_view_options(tmp_path):
