@@ -51,8 +51,9 @@ class _Morph4x4(wiring.Component):
 
     _fill: int
     _name: str
-    #: Widths above this register the line buffer's read address and write (see elaborate).
-    REGISTERED_FROM = 256
+    #: Widths above this register the line buffer's read address and write (see elaborate):
+    #: all of them (the tests lower it to run the combinational form too).
+    REGISTERED_FROM = 1
 
     def __init__(self, width: int, height: int):
         self._width = check_int(self, "width", width, 2)
@@ -99,9 +100,9 @@ class _Morph4x4(wiring.Component):
         # of a written column is the next row's, at least ``width`` >= 2 clocks on, and the
         # reads in between are of other columns (the next h sample's, or the flush column,
         # which stays ahead of the columns written). Same results at every width (the tests
-        # run both forms); davis346's builds had their critical path through this read ->
-        # new column -> write (docs/board.md). Narrower rows keep the combinational form, whose
-        # davis240 build is the one that meets 100 MHz.
+        # run both forms); davis346's and then davis240's builds had their critical path
+        # through this read -> new column -> write (docs/board.md), so every width of 2 or
+        # more registers; the combinational form stays for REGISTERED_FROM above the width.
         registered = W > self.REGISTERED_FROM
         # ``w``: what the stage writes this clock (the port itself, or its register)
         if registered:

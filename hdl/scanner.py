@@ -20,10 +20,10 @@ cell one clock later, and ``done`` pulses with the last clear (the bank is clean
 clock, so the Accumulator may swap into it).
 
 Timing: reads are issued one a clock while credits last: the bit FIFO (``12`` entries) plus the
-reads in flight (bank latency 4, a register for the arriving cell, then the product register
-before the FIFO) never exceed its depth, so ``o_stream`` backpressure stops the issue of reads
+reads in flight (bank latency 4, a register for the arriving cell, the product register, then the tests'
+register before the FIFO) never exceed its depth, so ``o_stream`` backpressure stops the issue of reads
 (never corrupts or drops) and a sink that keeps up sees one bit a clock. Latency from the
-record's transfer to the first bit: 7 clocks. Parameter ``mult_primitive``
+record's transfer to the first bit: 8 clocks. Parameter ``mult_primitive``
 (:data:`.dsp.MULT_PRIMITIVES`): the ``count * K`` product as fabric or as a MULT18X18D. The next window's scan starts on the clock after the last read of this one (its
 record is taken on that clock), so consecutive windows scan with no bubble; ``K``, the mode and
 ``count_min`` travel with each read, so the reads still in flight keep their window's values.
@@ -113,13 +113,20 @@ class Scanner(wiring.Component):
             self.scan.clear_bank.eq(bank),
             self.scan.done.eq(issue & last),
         ]
+        # The address wraps to 0 at a scan's last read, so a scan starts at 0 and ``last`` is
+        # right without the start touching either: only issues update them, and the start
+        # (a record taken: valid, ready, empty, from other blocks) reaches no more than the
+        # record's registers and ``scanning`` (a davis240 build's critical path ran from
+        # ``scanning`` through the start into ``last``'s set/reset).
         with m.If(issue):
-            m.d.sync += [addr.eq(addr + 1), last.eq(addr + 1 == P - 1)]
+            m.d.sync += [addr.eq(Mux(last, 0, addr + 1)),
+                         last.eq(Mux(last, P == 1, addr + 1 == P - 1))]
             with m.If(last):
                 m.d.sync += scanning.eq(0)
 
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
-        free = ~scanning | (issue & last)
+        # (issue & last, written from the flip-flops: one LUT)
+        free = ~scanning | (room & last)
         m.d.comb += [
             oi.valid.eq(free & ii.valid),
             oi.payload.eq(ii.payload),
@@ -128,8 +135,6 @@ class Scanner(wiring.Component):
         with m.If(ii.valid & ii.ready & ~ii.payload.empty):
             m.d.sync += [
                 scanning.eq(1),
-                addr.eq(0),
-                last.eq(P == 1),
                 bank.eq(ii.payload.bank),
                 k_fx.eq(ii.payload.k_fx),
                 mode.eq(self.score),
@@ -177,12 +182,20 @@ class Scanner(wiring.Component):
             p_mode.eq(q["mode"]),
             p_cmin.eq(q["cmin"]),
         ]
-        t_ok = (p_count != 0) & (p_tsh > p_prod)
-        c_ok = p_count >= p_cmin
-        bit = Mux(p_mode == ScoreMode.TIME, t_ok,
-                  Mux(p_mode == ScoreMode.COUNT, c_ok,
-                      Mux(p_mode == ScoreMode.TIME_AND_COUNT, t_ok & c_ok, t_ok | c_ok)))
-        # The credits guarantee room: bits.i_stream.ready is high whenever p_valid is.
-        m.d.comb += [bits.i_stream.valid.eq(p_valid), bits.i_stream.payload.eq(bit)]
+        # The two tests' results are registered before the mode selects the bit (their carry
+        # chains then end at flip-flops, not at the bit FIFO's LUT RAM: a davis240 build's
+        # critical path ran from p_tsh through the compare into the FIFO's write data).
+        d_valid = Signal()
+        d_t_ok = Signal(reset_less=True)
+        d_c_ok = Signal(reset_less=True)
+        d_mode = Signal(ScoreMode, reset_less=True)
+        m.d.sync += [d_valid.eq(p_valid), d_t_ok.eq((p_count != 0) & (p_tsh > p_prod)),
+                     d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
+        bit = Mux(d_mode == ScoreMode.TIME, d_t_ok,
+                  Mux(d_mode == ScoreMode.COUNT, d_c_ok,
+                      Mux(d_mode == ScoreMode.TIME_AND_COUNT, d_t_ok & d_c_ok,
+                          d_t_ok | d_c_ok)))
+        # The credits guarantee room: bits.i_stream.ready is high whenever d_valid is.
+        m.d.comb += [bits.i_stream.valid.eq(d_valid), bits.i_stream.payload.eq(bit)]
         wiring.connect(m, bits.o_stream, wiring.flipped(self.o_stream))
         return m

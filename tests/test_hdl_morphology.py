@@ -1,8 +1,8 @@
 """Erode4x4 / Dilate4x4 against their golden twins, bit-exact, several frames back to back.
 
 Every test runs both forms of the line buffer: combinational (rows up to
-``REGISTERED_FROM`` columns) and registered read address and write (wider rows), the latter
-by lowering the threshold below the test widths."""
+``REGISTERED_FROM`` columns) and registered read address and write (wider rows: the board's
+form, every width), by setting the threshold above and below the test widths."""
 
 import numpy as np
 import pytest
@@ -16,8 +16,8 @@ BLOCKS = {"erode": (Erode4x4, erode4x4), "dilate": (Dilate4x4, dilate4x4)}
 
 @pytest.fixture(params=["combinational", "registered"], autouse=True)
 def line_buffer_form(request, monkeypatch):
-    if request.param == "registered":
-        monkeypatch.setattr(_Morph4x4, "REGISTERED_FROM", 1)
+    monkeypatch.setattr(_Morph4x4, "REGISTERED_FROM",
+                        1 if request.param == "registered" else 1 << 30)
     return request.param
 
 
