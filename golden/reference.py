@@ -94,7 +94,8 @@ def _check_events(events: np.ndarray, t_start_us: int, window_us: int) -> np.nda
 
 def warp_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
                 warp: str = "pinhole", t_origin_us: int = 0,
-                omega_seed=None, reference_us: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                omega_seed=None, reference_us: int = 0,
+                omega_slope=None) -> tuple[np.ndarray, np.ndarray]:
     """Warped, unrounded float64 ``(x_new, y_new)`` (column, row) of a window's events.
 
     ``pinhole`` uses ``dt = (t - t_start_us - reference_us) * 1e-6`` s (``reference_us``: the
@@ -102,13 +103,15 @@ def warp_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
     published, ``W // 2`` for ``warp_reference="centre"``) and ``omega_cam``; ``seed`` uses
     ``t = (t - t_origin_us) * 1e-6`` s (seconds since the recording start, as published) and
     ``omega_seed`` (the raw mean gyro vector the published code feeds to Rodrigues; defaults to
-    ``omega_cam``); ``none`` is the identity.
+    ``omega_cam``); ``none`` is the identity. ``omega_slope``: the ``pinhole`` warp's rate
+    slope (rad/s^2, :func:`~evcollide.golden.warp.warp_pinhole`; ``omega_cam`` is then the
+    rate at the reference time; a prototype lever that no hardware engine has).
     """
     x = events["x"].astype(np.float64)
     y = events["y"].astype(np.float64)
     if warp == "pinhole":
         dt_s = (events["t"] - np.int64(t_start_us + int(reference_us))).astype(np.float64) * 1e-6
-        return warp_pinhole(x, y, dt_s, omega_cam, camera)
+        return warp_pinhole(x, y, dt_s, omega_cam, camera, omega_slope)
     if warp == "seed":
         t_s = (events["t"] - np.int64(t_origin_us)).astype(np.float64) * 1e-6
         omega = omega_cam if omega_seed is None else omega_seed
@@ -138,7 +141,7 @@ def time_test(ts_act: np.ndarray, c_act: np.ndarray, n_tot: int, s_tot: int, thr
 
 def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
                    params: AlgorithmParams, warp: str = "pinhole", t_origin_us: int = 0,
-                   omega_seed=None) -> WindowImages:
+                   omega_seed=None, omega_slope=None) -> WindowImages:
     """Run the float reference on one window (see the module docstring for the stages).
 
     - ``events``: EVENT_DTYPE array, every ``t`` in ``[t_start_us, t_start_us + window_us)``
@@ -147,6 +150,10 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
       ``pinhole`` warp and by the adaptive threshold, ``|omega_cam|``).
     - ``camera``: frame size (and intrinsics for ``pinhole``).
     - ``warp``, ``t_origin_us``, ``omega_seed``: see :func:`warp_window`.
+    - ``omega_slope``: None, or (3,) rad/s^2: the ``pinhole`` warp takes the rate as linear in
+      time, ``omega_cam`` (the window's mean) at the window's centre, and this slope (a
+      prototype lever: host.adaptive's ``--motion-slope``; the threshold still uses
+      ``|omega_cam|``).
 
     A window with no event in the frame gives zero ``count`` / ``time_sum``, an all-NaN
     ``score`` and empty masks.
@@ -160,8 +167,14 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
     omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
     thr = params.window_threshold(float(np.linalg.norm(omega)))
 
-    xw, yw = warp_window(events, t_start_us, omega, camera, warp, t_origin_us, omega_seed,
-                         reference_us=params.warp_origin_us)
+    slope = None
+    w_ref = omega
+    if omega_slope is not None and warp == "pinhole":
+        slope = np.asarray(omega_slope, dtype=np.float64).reshape(3)
+        # the mean of a linear rate is its value at the centre
+        w_ref = omega + slope * ((int(params.warp_origin_us) - window_us / 2) * 1e-6)
+    xw, yw = warp_window(events, t_start_us, w_ref, camera, warp, t_origin_us, omega_seed,
+                         reference_us=params.warp_origin_us, omega_slope=slope)
     with np.errstate(invalid="ignore"):
         xr = np.rint(xw)
         yr = np.rint(yw)

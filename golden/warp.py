@@ -71,7 +71,21 @@ def rotate_rays(v: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarra
     return v + s * cross + c1 * (k[None, :] * kv[:, None] - v)
 
 
-def warp_pinhole(x, y, dt_s, omega_cam, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+def rotate_rays_by(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    """Rotate rays ``v`` (N, 3) each by its own rotation vector ``rotvec`` (N, 3) (axis times
+    angle, right-handed; Rodrigues' formula, a zero vector leaves its ray as it is)."""
+    v = np.asarray(v, dtype=np.float64)
+    rv = np.asarray(rotvec, dtype=np.float64)
+    theta = np.linalg.norm(rv, axis=1)
+    k = rv / np.where(theta > 0, theta, 1.0)[:, None]
+    s = np.sin(theta)[:, None]
+    c1 = (2.0 * np.sin(theta / 2.0) ** 2)[:, None]
+    kv = np.einsum("ij,ij->i", k, v)[:, None]
+    return v + s * np.cross(k, v) + c1 * (k * kv - v)
+
+
+def warp_pinhole(x, y, dt_s, omega_cam, camera: Camera,
+                 omega_slope=None) -> tuple[np.ndarray, np.ndarray]:
     """Exact rotational compensation of events to the window start.
 
     - ``x``, ``y``: event column and row (any numeric arrays of one length N).
@@ -79,6 +93,11 @@ def warp_pinhole(x, y, dt_s, omega_cam, camera: Camera) -> tuple[np.ndarray, np.
     - ``omega_cam``: (3,) angular velocity of the camera in its own frame, rad/s, constant over
       the window (the window's mean gyro reading rotated into the camera frame).
     - ``camera``: needs intrinsics ``fx, fy, cx, cy`` (pixels); distortion is ignored.
+
+    - ``omega_slope``: None, or (3,) the rate's slope in rad/s^2 (a prototype lever,
+      docs/evaluation.md): the rate is ``omega_cam + omega_slope * dt``, ``omega_cam`` being
+      the rate at the reference time, so an event rotates by ``omega dt + slope dt^2 / 2``
+      (exact for a rate linear in time about a fixed direction, second order otherwise).
 
     Returns float64 ``(x_new, y_new)`` with ``x_new ~ K Exp(omega dt) K^-1 [x, y, 1]``. A ray
     that the rotation turns to ``z <= 0`` (behind the camera: only for rotations beyond about
@@ -92,15 +111,21 @@ def warp_pinhole(x, y, dt_s, omega_cam, camera: Camera) -> tuple[np.ndarray, np.
     n = x.shape[0]
     dt = np.broadcast_to(np.asarray(dt_s, dtype=np.float64), (n,))
     w = np.asarray(omega_cam, dtype=np.float64).reshape(3)
+    a = None if omega_slope is None else np.asarray(omega_slope, dtype=np.float64).reshape(3)
+    if a is not None and not a.any():
+        a = None
     rate = float(np.linalg.norm(w))
-    if rate == 0.0 or n == 0:
+    if (rate == 0.0 and a is None) or n == 0:
         return x.copy(), y.copy()
     fx, fy, cx, cy = float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy)
     rays = np.empty((n, 3))
     rays[:, 0] = (x - cx) / fx
     rays[:, 1] = (y - cy) / fy
     rays[:, 2] = 1.0
-    r = rotate_rays(rays, w / rate, rate * dt)
+    if a is None:
+        r = rotate_rays(rays, w / rate, rate * dt)
+    else:
+        r = rotate_rays_by(rays, w[None, :] * dt[:, None] + a[None, :] * (dt * dt / 2)[:, None])
     z = r[:, 2]
     ahead = z > 0
     zs = np.where(ahead, z, 1.0)

@@ -152,7 +152,9 @@ class MotionModes:
     ``switch_rad_s``. ``rank``: erosion rank of the moving mode (16 = the 4x4 erosion of
     ``moving.morphology``; below 16 the rank erosion of :func:`rank_open4x4`, with the closing
     first when ``moving.morphology`` is ``close_open``). ``two_sided`` and ``clip_view``: the
-    moving mode's time test (module docstring)."""
+    moving mode's time test (module docstring). ``slope``: the moving mode's ``pinhole`` warp
+    takes the rate as linear over the window, its slope from the means of the two halves
+    (:func:`window_slope`)."""
 
     moving: AlgorithmParams
     switch_rad_s: float = 0.04
@@ -160,6 +162,7 @@ class MotionModes:
     lookback_us: int = 10_000
     two_sided: bool = False
     clip_view: bool = False
+    slope: bool = False
 
     def __post_init__(self):
         if not (math.isfinite(float(self.switch_rad_s)) and float(self.switch_rad_s) >= 0):
@@ -169,7 +172,7 @@ class MotionModes:
             raise ValueError(f"rank must be an integer in 1..16, not {self.rank!r}")
         if int(self.lookback_us) <= 0:
             raise ValueError(f"lookback_us must be positive, not {self.lookback_us!r}")
-        for name in ("two_sided", "clip_view"):
+        for name in ("two_sided", "clip_view", "slope"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, not {getattr(self, name)!r}")
 
@@ -189,6 +192,16 @@ class MotionModes:
             lo = int(t_origin_us)
         w = np.asarray(omega_fn(lo, lo + int(self.lookback_us)), dtype=np.float64)
         return float(np.linalg.norm(w)) >= float(self.switch_rad_s)
+
+
+def window_slope(omega_fn: Callable[[int, int], np.ndarray], t_start_us: int,
+                 t_end_us: int) -> np.ndarray:
+    """The rate's slope over a window in rad/s^2: the mean of its second half less the mean
+    of its first, over the half window between their centres."""
+    mid = (int(t_start_us) + int(t_end_us)) // 2
+    a = np.asarray(omega_fn(int(t_start_us), mid), dtype=np.float64)
+    b = np.asarray(omega_fn(mid, int(t_end_us)), dtype=np.float64)
+    return (b - a) / ((int(t_end_us) - int(t_start_us)) / 2 * 1e-6)
 
 
 def time_test(count: np.ndarray, time_sum: np.ndarray, thr: float, window_us: int,
@@ -294,7 +307,10 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
         params = modes.moving if moving else still
         om = omega.camera_omega(win.t_start_us, win.t_end_us)
         seed = omega.seed_omega(win.t_start_us, win.t_end_us) if warp == "seed" else None
-        out = engines[moving].process(win, om, t_origin_us=t_origin, omega_seed=seed)
+        slope = window_slope(omega.camera_omega, win.t_start_us, win.t_end_us) \
+            if moving and modes.slope and warp == "pinhole" else None
+        out = engines[moving].process(win, om, t_origin_us=t_origin, omega_seed=seed,
+                                      omega_slope=slope)
         if moving and modes.retests:
             mp = modes.moving
             sm = time_test(out.count, out.time_sum, out.extra["threshold"], mp.window_us,

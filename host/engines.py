@@ -25,11 +25,12 @@ class FloatEngine:
         self.warp = warp
 
     def process(self, win: Window, omega_cam: np.ndarray, *, t_origin_us: int = 0,
-                omega_seed: np.ndarray | None = None):
+                omega_seed: np.ndarray | None = None, omega_slope: np.ndarray | None = None):
         from evcollide.golden.reference import process_window
         from evcollide.host.pipeline import WindowOutput
         im = process_window(win.events, win.t_start_us, omega_cam, self.camera, self.params,
-                            warp=self.warp, t_origin_us=t_origin_us, omega_seed=omega_seed)
+                            warp=self.warp, t_origin_us=t_origin_us, omega_seed=omega_seed,
+                            omega_slope=omega_slope)
         return WindowOutput(
             index=win.index, t_start_us=win.t_start_us, t_end_us=win.t_end_us,
             events=int(im.events), events_in_frame=int(im.events_in_frame), count=im.count,

@@ -82,6 +82,9 @@ def add_future_options(p: argparse.ArgumentParser, motion: bool = False) -> None
     g.add_argument("--motion-two-sided", action="store_true",
                    help="ego-motion modes: the rotating windows' time test also passes pixels "
                         "whose mean time is the threshold before the global mean")
+    g.add_argument("--motion-slope", action="store_true",
+                   help="ego-motion modes: the rotating windows' warp takes the rate as linear "
+                        "over the window (slope from the IMU means of its two halves)")
     g.add_argument("--motion-clip-view", action="store_true",
                    help="ego-motion modes: the rotating windows' time test only where the "
                         "scene stays in view to the window's end")
@@ -214,7 +217,7 @@ def _motion_modes(args):
     """The :class:`~evcollide.host.adaptive.MotionModes` of ``--motion-profile``, or None."""
     name = getattr(args, "motion_profile", None)
     if name is None:
-        for flag in ("motion_two_sided", "motion_clip_view"):
+        for flag in ("motion_two_sided", "motion_clip_view", "motion_slope"):
             if getattr(args, flag, False):
                 raise InputError.option("--" + flag.replace("_", "-"),
                                         "needs --motion-profile")
@@ -241,7 +244,8 @@ def _motion_modes(args):
     moving = _profile_overrides(moving, getattr(args, "motion_set", None) or (), "--motion-set")
     return MotionModes(moving, float(sw), int(rank),
                        two_sided=bool(getattr(args, "motion_two_sided", False)),
-                       clip_view=bool(getattr(args, "motion_clip_view", False)))
+                       clip_view=bool(getattr(args, "motion_clip_view", False)),
+                       slope=bool(getattr(args, "motion_slope", False)))
 
 
 def _profile_overrides(params, items, option: str):
@@ -646,7 +650,8 @@ def _run_doc(r: Run) -> dict:
     modes = None if r.modes is None else {
         "moving": asdict(r.modes.moving), "switch_rad_s": r.modes.switch_rad_s,
         "rank": r.modes.rank, "lookback_us": r.modes.lookback_us,
-        "two_sided": r.modes.two_sided, "clip_view": r.modes.clip_view}
+        "two_sided": r.modes.two_sided, "clip_view": r.modes.clip_view,
+        "slope": r.modes.slope}
     end = {"overall": r.overall(end=True).summary() if r.presets_end else None,
            "presets": {n: _iou_keys(t.summary()) for n, t in r.presets_end.items()}}
     if end["overall"] is not None:
@@ -770,7 +775,8 @@ def run_evaluate(args) -> int:
                 f" (from {r.modes.switch_rad_s:g} rad/s: {r.modes.moving.window_us / 1000:g} ms"
                 f", erosion rank {r.modes.rank}"
                 + (", two-sided" if r.modes.two_sided else "")
-                + (", clipped to the end view" if r.modes.clip_view else "") + ")")
+                + (", clipped to the end view" if r.modes.clip_view else "")
+                + (", warp with the rate's slope" if r.modes.slope else "") + ")")
             print(f"\nprofile {r.profile}, warp {r.warp}, window {r.params.window_us / 1000:g} ms"
                   + modes)
             print(_preset_table(r))

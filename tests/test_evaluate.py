@@ -332,7 +332,28 @@ def test_motion_two_sided_clip_view_options(tmp_path):
                "12", "--motion-two-sided", "--motion-clip-view")
     modes = doc["runs"][0]["modes"]
     assert modes["two_sided"] is True and modes["clip_view"] is True, modes
+    assert modes["slope"] is False, modes
     assert doc["presets"]["dynamic_1"]["windows"] == 3, doc["presets"]["dynamic_1"]
+
+
+def test_motion_slope_option(tmp_path, capsys, monkeypatch):
+    # --motion-slope reaches the moving windows' warp: each gets a slope, from the IMU.
+    import evcollide.golden.reference as ref
+    seen = []
+    real = ref.warp_pinhole
+    monkeypatch.setattr(ref, "warp_pinhole", lambda *a: seen.append(a[5]) or real(*a))
+    args = ("--preset", "dynamic_3", "--seed", "3", "--duration", "0.06", "--motion-profile",
+            "rotating_open", "--motion-switch", "0")
+    plain = _run(tmp_path, *args)
+    assert len(seen) == 3 and all(a is None for a in seen), seen
+    seen.clear()
+    slope = _run(tmp_path, *args, "--motion-slope")
+    assert slope["runs"][0]["modes"]["slope"] is True
+    assert plain["presets"]["dynamic_3"]["windows"] == slope["presets"]["dynamic_3"]["windows"]
+    assert len(seen) == 3 and all(np.linalg.norm(a) > 1.0 for a in seen), seen
+    assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
+                 "--motion-slope"]) == 2
+    assert "--motion-slope: needs --motion-profile" in capsys.readouterr().err
 
 
 def test_motion_profile_option(tmp_path):

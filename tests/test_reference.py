@@ -75,6 +75,91 @@ def test_pinhole_direction_and_identity():
         warp_pinhole(x, y, 0.0, (1, 0, 0), Camera(346, 260))
 
 
+def _seen_under_linear_rate(pts, w0, slope, dt, k, steps=200):
+    """Image of static points seen by a camera whose rate is ``w0 + slope * t`` (attitude
+    integrated in ``steps`` small rotations per point: exact up to the integration's error)."""
+    out = np.empty_like(pts)
+    for n in range(len(pts)):
+        r = np.eye(3)
+        h = dt[n] / steps
+        for i in range(steps):
+            r = r @ rodrigues((w0 + slope * (i + 0.5) * h) * h)
+        out[n] = r.T @ pts[n]
+    u = out @ k.T
+    return u[:, 0] / u[:, 2], u[:, 1] / u[:, 2]
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_pinhole_with_rate_slope(parallel):
+    # The prototype's slope lever (--motion-slope): the warp of a rate linear in time undoes
+    # it (exactly about a fixed axis, to the second order otherwise), where a constant rate
+    # leaves pixels of error; a zero slope is the constant warp bit for bit.
+    rng = np.random.default_rng(5)
+    n = 30
+    pts = rng.normal(size=(n, 3))
+    pts[:, 2] = np.abs(pts[:, 2]) + 2.0
+    k = np.array([[CAM.fx, 0, CAM.cx], [0, CAM.fy, CAM.cy], [0, 0, 1.0]])
+    u0 = pts @ k.T
+    x0, y0 = u0[:, 0] / u0[:, 2], u0[:, 1] / u0[:, 2]
+    w0 = np.array([1.0, 4.0, 0.5])
+    slope = 25.0 * w0 if parallel else np.array([60.0, -90.0, 30.0])
+    dt = rng.uniform(0, 0.02, n)
+    x1, y1 = _seen_under_linear_rate(pts, w0, slope, dt, k)
+    xs, ys = warp_pinhole(x1, y1, dt, w0, CAM, omega_slope=slope)
+    xc, yc = warp_pinhole(x1, y1, dt, w0, CAM)
+    err_s = np.hypot(xs - x0, ys - y0).max()
+    err_c = np.hypot(xc - x0, yc - y0).max()
+    assert err_c > 0.5, f"constant-rate error {err_c} px: the test rate is too gentle"
+    # (about a turning axis the rotations do not commute: a third-order term, 0.05 px here)
+    assert err_s < (1e-6 if parallel else 0.1), f"slope warp error {err_s} px"
+    xz, yz = warp_pinhole(x1, y1, dt, w0, CAM, omega_slope=np.zeros(3))
+    assert np.array_equal(xz, xc) and np.array_equal(yz, yc)
+
+
+@pytest.mark.parametrize("reference", ["start", "centre"])
+def test_process_window_slope_takes_the_mean_at_the_centre(reference):
+    # process_window's omega_cam is the window's mean rate; with a slope the warp's rate at the
+    # reference is the mean moved by slope * (reference - W/2): events of static points seen
+    # under that linear rate all land on their pixels at the reference time.
+    from evcollide.host.adaptive import window_slope
+    w_us = 20_000
+    params = AlgorithmParams(window_us=w_us, warp_reference=reference)
+    k = np.array([[CAM.fx, 0, CAM.cx], [0, CAM.fy, CAM.cy], [0, 0, 1.0]])
+    mean = np.array([0.5, 3.0, 0.0])
+    slope = 100.0 * mean
+    ref_s = params.warp_origin_us * 1e-6
+    w_ref = mean + slope * (ref_s - w_us / 2 * 1e-6)
+    pixels = np.array([[40.0, 30.0], [170.0, 128.0], [300.0, 200.0]])
+    rays = np.c_[(pixels[:, 0] - CAM.cx) / CAM.fx, (pixels[:, 1] - CAM.cy) / CAM.fy, np.ones(3)]
+    t_us = np.array([0, 3_000, 9_000, 14_000, 19_999])
+    pts = np.repeat(rays, len(t_us), axis=0)
+    tt = np.tile(t_us, len(pixels))
+    tau = tt * 1e-6 - ref_s
+    # seen at t: the reference frame's points rotated back by the rotation from the reference
+    seen = np.einsum("nji,nj->ni", rodrigues(w_ref[None, :] * tau[:, None]
+                                             + slope[None, :] * (tau * tau / 2)[:, None]), pts)
+    u = seen @ k.T
+    ev = _ev(100_000 + tt, np.rint(u[:, 0] / u[:, 2]), np.rint(u[:, 1] / u[:, 2]))
+    # pixel rounding of the seen events moves them by up to half a pixel: compare the warped
+    # positions unrounded, before the accumulation
+    xw, yw = warp_window(ev, 100_000, w_ref, CAM, "pinhole",
+                         reference_us=params.warp_origin_us, omega_slope=slope)
+    want = np.repeat(pixels, len(t_us), axis=0)
+    assert np.abs(xw - want[:, 0]).max() < 1.0 and np.abs(yw - want[:, 1]).max() < 1.0
+    im = process_window(ev, 100_000, mean, CAM, params, omega_slope=slope)
+    im_c = process_window(ev, 100_000, mean, CAM, params)
+    on = {(int(y), int(x)) for x, y in pixels}
+    hit = {(int(r), int(c)) for r, c in zip(*np.nonzero(im.count))}
+    near = {(y + dy, x + dx) for y, x in on for dy in (-1, 0, 1) for dx in (-1, 0, 1)}
+    assert not hit - near, sorted(hit)
+    hit_c = {(int(r), int(c)) for r, c in zip(*np.nonzero(im_c.count))}
+    assert hit_c - near, "the constant-rate warp should leave events off their pixels"
+    assert im.count.sum() == im_c.count.sum() == len(tt)
+    # window_slope: the half means of a linear rate give its slope exactly
+    rate = lambda a, b: mean + slope * (((a + b) / 2 - 100_000) * 1e-6 - w_us / 2 * 1e-6)
+    assert np.allclose(window_slope(rate, 100_000, 100_000 + w_us), slope, rtol=1e-12)
+
+
 def test_pinhole_behind_camera_is_nan_and_dropped():
     xw, yw = warp_pinhole([CAM.cx], [CAM.cy], [1.0], (0.0, np.pi * 0.75, 0.0), CAM)
     assert np.isnan(xw[0]) and np.isnan(yw[0]), f"ray behind the camera gave ({xw}, {yw})"
