@@ -20,11 +20,12 @@ cell one clock later, and ``done`` pulses with the last clear (the bank is clean
 clock, so the Accumulator may swap into it).
 
 Timing: reads are issued one a clock while credits last: the bit FIFO (``12`` entries) plus the
-reads in flight (bank latency 4, a register for the arriving cell, the product register, then the tests'
-register before the FIFO) never exceed its depth, so ``o_stream`` backpressure stops the issue of reads
-(never corrupts or drops) and a sink that keeps up sees one bit a clock. Latency from the
-record's transfer to the first bit: 8 clocks. Parameter ``mult_primitive``
-(:data:`.dsp.MULT_PRIMITIVES`): the ``count * K`` product as fabric or as a MULT18X18D. The next window's scan starts on the clock after the last read of this one (its
+reads in flight (bank latency 4, a register for the arriving cell, the product register, then
+the tests' register before the FIFO) never exceed its depth, so ``o_stream`` backpressure
+stops the issue of reads (never corrupts or drops) and a sink that keeps up sees one bit a
+clock. Latency from the record's transfer to the first bit: 8 clocks. Parameter
+``mult_primitive`` (:data:`.dsp.MULT_PRIMITIVES`): the ``count * K`` product as fabric or as a
+MULT18X18D. The next window's scan starts on the clock after the last read of this one (its
 record is taken on that clock), so consecutive windows scan with no bubble; ``K``, the mode and
 ``count_min`` travel with each read, so the reads still in flight keep their window's values.
 """
