@@ -36,8 +36,12 @@ from flip-flops: the compare's carry chain ends at a register instead of driving
 docs/board.md). Whenever the window changes (a ``CLOSE``, or the first event setting
 ``t_start``) the flag is stale and is recomputed from P on the next clock, so a ``CLOSE``
 takes two clocks and the first event one bubble; events inside a window flow one a clock.
-Latency three clocks from input transfer to output valid; ``ready`` follows the output's
-``ready`` through the stages (no other stall).
+Latency three clocks from input transfer to output valid. The output stage has a skid
+register: the output's ``ready`` (the WarpUnit's, a few LUTs from its own flip-flops) loads
+only the output and skid registers, and the decision waits on the skid register's flag, so no
+combinational path runs from the WarpUnit back into the decision and the ``tau`` multiplier's
+enable (a davis346 build's critical path, docs/board.md); an item stalled at the output waits
+in the skid register and the stages ahead hold.
 """
 
 from __future__ import annotations
@@ -103,9 +107,12 @@ class WindowClock(wiring.Component):
         # Stage A register: the decided item, with dt (tau is computed in stage B).
         a_valid = Signal()
         a_item = Signal(lay.clock_item)
+        # Stage B takes stage A's item unless its skid register is full (a flip-flop: the
+        # WarpUnit's ready reaches only stage B's registers, not the decision).
         b_ready = Signal()
         a_ok = Signal()
-        m.d.comb += [b_ready.eq(~o.valid | o.ready), a_ok.eq(~a_valid | b_ready)]
+        s_valid = Signal()
+        m.d.comb += [b_ready.eq(~s_valid), a_ok.eq(~a_valid | b_ready)]
 
         # The window [t_start, t_start + W) modulo 2**t_bits is kept as its end t_end and a
         # wrap flag (the carry of t_start + W), so "late" is two comparisons of the input with
@@ -200,11 +207,23 @@ class WindowClock(wiring.Component):
                         a_item.data.event.tau.eq(0),
                     ]
 
-        # Stage B: tau = (dt * M) >> SHIFT, one constant multiply.
-        with m.If(o.ready):
-            m.d.sync += o.valid.eq(0)
-        with m.If(a_valid & b_ready):
-            m.d.sync += [o.valid.eq(1), o.payload.eq(a_item)]
-            with m.If(a_item.kind == ItemKind.EVENT):
-                m.d.sync += o.payload.data.event.tau.eq(prod >> cfg.time_shift)
+        # Stage B: tau = (dt * M) >> SHIFT, one constant multiply, into the output register,
+        # or into the skid register when the output holds an item not taken this clock. The
+        # output reloads from the skid register first; while the skid register is full stage
+        # A waits, so no item is lost or reordered and the flow is one item a clock.
+        s_item = Signal(lay.clock_item)
+        b_item = Signal(lay.clock_item)
+        m.d.comb += b_item.eq(a_item)
+        with m.If(a_item.kind == ItemKind.EVENT):
+            m.d.comb += b_item.data.event.tau.eq(prod >> cfg.time_shift)
+        b_in = a_valid & b_ready
+        with m.If(~o.valid | o.ready):
+            with m.If(s_valid):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(s_item), s_valid.eq(0)]
+            with m.Elif(b_in):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(b_item)]
+            with m.Else():
+                m.d.sync += o.valid.eq(0)
+        with m.Elif(b_in):
+            m.d.sync += [s_valid.eq(1), s_item.eq(b_item)]
         return m
