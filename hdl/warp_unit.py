@@ -49,7 +49,7 @@ the window after. Each window, empty ones included, consumes exactly one set.
 
 from __future__ import annotations
 
-from amaranth.hdl import Const, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -243,18 +243,32 @@ class WarpUnit(wiring.Component):
             """One register stage of products ``{name: (a, b, shape)}``. Where ``split`` and an
             operand is wider than a DSP's 18 bits, the wider operand ``w`` is cut at bit 17
             and the two partial products ``o * w[:17]`` and ``o * w[17:]`` are registered,
-            then added (``(hi << 17) + lo``, exact) in one more stage: every stage holds
-            either DSPs or one adder, never a DSP followed by the wide carry chain that
-            joins a product Yosys splits itself."""
-            parts, merges = {}, {}
+            then added (``(hi << 17) + lo``, exact) in one more stage; where ``o`` is wider
+            too, it is cut as well and the four partial products are merged in that stage
+            (two adders). Every stage holds either DSPs or adders, never a DSP followed by
+            the wide carry chain that joins a product Yosys splits itself."""
+            parts, merges, merges4 = {}, {}, {}
+
+            def cut(v):
+                return v[:_CUT], v[_CUT:].as_signed() if v.shape().signed else v[_CUT:]
+
             for name, (a, b, shape) in prods.items():
                 if not split or (eff(a) <= _DSP and eff(b) <= _DSP):
                     parts[name] = (a, b, shape)
                     continue
                 w, o = (a, b) if eff(a) >= eff(b) else (b, a)
-                hi = w[_CUT:].as_signed() if w.shape().signed else w[_CUT:]
-                parts[f"{name}_lo"] = (o, w[:_CUT], signed(len(o) + _CUT + 2))
-                parts[f"{name}_hi"] = (o, hi, signed(len(o) + len(w) - _CUT + 2))
+                w_lo, w_hi = cut(w)
+                if eff(o) > _DSP:
+                    # Both operands wider than a DSP (hd_bin4's coordinates and coefficients):
+                    # four partial products, merged as (hh << 34 | ll) + ((lh + hl) << 17).
+                    o_lo, o_hi = cut(o)
+                    for tag, x, y in (("ll", o_lo, w_lo), ("lh", o_lo, w_hi),
+                                      ("hl", o_hi, w_lo), ("hh", o_hi, w_hi)):
+                        parts[f"{name}_{tag}"] = (x, y, signed(len(x) + len(y) + 2))
+                    merges4[name] = shape
+                    continue
+                parts[f"{name}_lo"] = (o, w_lo, signed(len(o) + _CUT + 2))
+                parts[f"{name}_hi"] = (o, w_hi, signed(len(o) + len(w) - _CUT + 2))
                 merges[name] = shape
             fabric, dsp = {}, {}
             for name, (a, b, shape) in parts.items():
@@ -264,10 +278,16 @@ class WarpUnit(wiring.Component):
                 else:
                     fabric[name] = (a * b, shape)
             st = stage(st, fabric, drop=drop, registered=dsp)
-            if merges:
-                st = stage(st, {n: ((st[f"{n}_hi"] << _CUT) + st[f"{n}_lo"], sh)
-                                for n, sh in merges.items()},
-                           drop=tuple(f"{n}_{h}" for n in merges for h in ("lo", "hi")))
+            if merges or merges4:
+                upd = {n: ((st[f"{n}_hi"] << _CUT) + st[f"{n}_lo"], sh)
+                       for n, sh in merges.items()}
+                for n, sh in merges4.items():
+                    # ll < 2**34 (two 17-bit unsigned parts): joined to hh by wiring
+                    ll = st[f"{n}_ll"].as_unsigned()[:2 * _CUT]
+                    upd[n] = ((Cat(ll, st[f"{n}_hh"]).as_signed()
+                               + ((st[f"{n}_lh"] + st[f"{n}_hl"]) << _CUT)), sh)
+                st = stage(st, upd, drop=tuple(f"{n}_{h}" for n in merges for h in ("lo", "hi"))
+                           + tuple(f"{n}_{h}" for n in merges4 for h in ("ll", "lh", "hl", "hh")))
             return st
 
         # ---- pipeline helpers ---------------------------------------------------------------

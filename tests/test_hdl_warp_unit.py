@@ -267,6 +267,36 @@ def test_mult18x18d_products_equal_golden(monkeypatch, order, centre):
     assert len(made) >= 8, f"{len(made)} MULT18X18D instances"
 
 
+@pytest.mark.parametrize("mult_primitive", ["fabric", "mult18x18d"])
+def test_products_with_both_operands_wider_than_a_dsp(monkeypatch, mult_primitive):
+    # hd_bin4 (1280 x 720 read at 4x binning): coordinates and coefficients both exceed 18
+    # bits, so some products are cut on both sides into four partials (hdl/warp_unit.py
+    # mul_stage); bit-exact against the golden twin, with stalls.
+    import evcollide.hdl.dsp as dsp
+    import evcollide.hdl.warp_unit as wu
+    from evcollide.golden.params import profile
+    from evcollide.host.build import board_config
+    monkeypatch.setattr(dsp, "Instance", MULT18X18DModel)
+    named = []
+    real = wu.registered_product
+    monkeypatch.setattr(wu, "registered_product",
+                        lambda m, name, *a: named.append(name) or real(m, name, *a))
+    cfg = board_config("hd_bin4", profile("default"))
+    rng = np.random.default_rng(90)
+    wins = make_windows(cfg, rng, 3, 40, ["real", "extreme", "real"])
+    for c, x, y, dt, *_ in wins:
+        if len(x) > 8:
+            x[4:8] = [0, cfg.width - 1, 0, cfg.width - 1]
+            y[4:8] = [0, 0, cfg.height - 1, cfg.height - 1]
+    got, dut = run_warp(cfg, wins, src=Pacing(0.3, 3, 1), snk=Pacing(0.4, 6, 2),
+                        mult_primitive=mult_primitive)
+    check(cfg, wins, got)
+    if mult_primitive == "mult18x18d":
+        quads = sorted(n for n in named if n.endswith("_hh"))
+        assert quads, "no product was cut on both sides"
+        assert all(n[:-2] + t in named for n in quads for t in ("ll", "lh", "hl")), named
+
+
 def test_mult18x18d_instances():
     # davis240 at the default profile's warp: how many products are DSP instances.
     from amaranth.hdl import Fragment
