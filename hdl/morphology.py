@@ -52,7 +52,7 @@ class _Morph4x4(wiring.Component):
     _fill: int
     _name: str
     #: Widths above this register the line buffer's read address and write (see elaborate):
-    #: all of them (the tests lower it to run the combinational form too).
+    #: all of them (the tests raise it to run the combinational form too).
     REGISTERED_FROM = 1
 
     def __init__(self, width: int, height: int):
