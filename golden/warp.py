@@ -71,19 +71,6 @@ def rotate_rays(v: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarra
     return v + s * cross + c1 * (k[None, :] * kv[:, None] - v)
 
 
-def rotate_rays_by(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
-    """Rotate rays ``v`` (N, 3) each by its own rotation vector ``rotvec`` (N, 3) (axis times
-    angle, right-handed; Rodrigues' formula, a zero vector leaves its ray as it is)."""
-    v = np.asarray(v, dtype=np.float64)
-    rv = np.asarray(rotvec, dtype=np.float64)
-    theta = np.linalg.norm(rv, axis=1)
-    k = rv / np.where(theta > 0, theta, 1.0)[:, None]
-    s = np.sin(theta)[:, None]
-    c1 = (2.0 * np.sin(theta / 2.0) ** 2)[:, None]
-    kv = np.einsum("ij,ij->i", k, v)[:, None]
-    return v + s * np.cross(k, v) + c1 * (k * kv - v)
-
-
 def warp_pinhole(x, y, dt_s, omega_cam, camera: Camera,
                  omega_slope=None) -> tuple[np.ndarray, np.ndarray]:
     """Exact rotational compensation of events to the window start.
@@ -125,7 +112,9 @@ def warp_pinhole(x, y, dt_s, omega_cam, camera: Camera,
     if a is None:
         r = rotate_rays(rays, w / rate, rate * dt)
     else:
-        r = rotate_rays_by(rays, w[None, :] * dt[:, None] + a[None, :] * (dt * dt / 2)[:, None])
+        # each event its own rotation vector: one Rodrigues matrix per event
+        rv = w[None, :] * dt[:, None] + a[None, :] * (dt * dt / 2)[:, None]
+        r = np.einsum("nij,nj->ni", rodrigues(rv), rays)
     z = r[:, 2]
     ahead = z > 0
     zs = np.where(ahead, z, 1.0)

@@ -63,19 +63,21 @@ from .streams import StreamFIFO, sat_add
 
 __all__ = ["MULT_PRIMITIVES", "WarpUnit"]
 
+def _shift_terms(v, c: int) -> list:
+    """``v << b`` for each set bit ``b`` of ``abs(c)``, lowest first (``v`` itself for bit 0):
+    the terms whose sum is ``v * abs(c)``."""
+    mag = abs(c)
+    return [v if b == 0 else v << b for b in range(mag.bit_length()) if mag >> b & 1]
+
+
 def _const_mul(v, c: int):
     """``v * c`` for a small integer constant ``c`` as shifts and adds (no multiplier)."""
     if c == 0:
         return Const(0, 1)
-    mag = abs(c)
-    acc = None
-    bit = 0
-    while mag:
-        if mag & 1:
-            term = v if bit == 0 else v << bit
-            acc = term if acc is None else acc + term
-        mag >>= 1
-        bit += 1
+    terms = _shift_terms(v, c)
+    acc = terms[0]
+    for term in terms[1:]:
+        acc = acc + term
     return -acc if c < 0 else acc
 
 
@@ -490,9 +492,7 @@ class WarpUnit(wiring.Component):
         # compares, the second adds the pair sums as a balanced tree (davis346's 346 has five
         # set bits: six terms in one stage were a chain of adders, its critical path at 98
         # MHz). Every partial sum is taken modulo 2**addr_bits, as the address itself.
-        row = yw[bs:bs + rb]
-        terms = [row << b for b in range(cfg.acc_width.bit_length())
-                 if cfg.acc_width >> b & 1] + [xw[bs:bs + cb]]
+        terms = _shift_terms(yw[bs:bs + rb], cfg.acc_width) + [xw[bs:bs + cb]]
         ash = unsigned(lay.addr_bits)
         pairs = {f"a{n}": (_sum_tree(terms[n:n + 2]), ash) for n in range(0, len(terms), 2)}
         st = stage(st, {

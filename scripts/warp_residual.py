@@ -2,10 +2,11 @@
 """How far a constant-rate warp is from a preset's true camera rotation, in pixels.
 
 For every window of a synthetic preset's first second, the camera attitude from the window
-start is integrated finely from the scene's true rate (``SceneConfig.omega``, no IMU noise)
-and compared, at the frame's four corners and its centre, with two warps to the window start:
-the window's mean rate held constant (what every engine does), and the rate linear over the
-window with its slope (``warp_pinhole(..., omega_slope)``, the ``--motion-slope`` prototype).
+start is integrated finely from the scene's true rate (``SceneConfig.omega``, no IMU noise);
+the frame's four corners and its centre, as that camera sees them, are warped back to the
+window start by ``warp_pinhole`` twice: with the window's mean rate held constant (what every
+engine does), and with the rate linear over the window (``omega_slope``, the
+``--motion-slope`` prototype). The residual is the distance from where they started.
 Prints the median, 90th percentile and largest residual per window of each.
 
     python scripts/warp_residual.py dynamic_3 --window-ms 20
@@ -20,7 +21,7 @@ import sys
 
 import numpy as np
 
-from evcollide.golden.warp import rodrigues
+from evcollide.golden.warp import rodrigues, warp_pinhole
 from evcollide.host.errors import InputError
 from evcollide.host.scenarios import PRESETS, make_scene
 
@@ -28,34 +29,34 @@ from evcollide.host.scenarios import PRESETS, make_scene
 def residuals(name: str, window_s: float, steps: int = 200) -> dict:
     scene = make_scene(name, duration_s=1.0)
     cfg, cam = scene.config, scene.camera()
-    k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1.0]])
     px = np.array([[0, 0], [cam.width - 1, 0], [0, cam.height - 1],
                    [cam.width - 1, cam.height - 1], [cam.width / 2, cam.height / 2]], float)
     rays = np.c_[(px[:, 0] - cam.cx) / cam.fx, (px[:, 1] - cam.cy) / cam.fy, np.ones(len(px))]
+    h = window_s / steps
+    tau = np.repeat((np.arange(steps) + 1) * h, len(px))
+    want = np.tile(px, (steps, 1))
 
-    def image(r):
-        u = (r @ rays.T).T @ k.T
-        return u[:, :2] / u[:, 2:]
+    def worst(xw, yw):
+        return float(np.abs(np.c_[xw, yw] - want).max())
 
     const, linear = [], []
     for n in range(int(round(1.0 / window_s))):
-        t = n * window_s + (np.arange(steps) + 0.5) * (window_s / steps)
-        om = cfg.omega(t)
+        om = cfg.omega(n * window_s + (np.arange(steps) + 0.5) * h)
         mean = om.mean(axis=0)
         half = steps // 2
         slope = (om[half:].mean(axis=0) - om[:half].mean(axis=0)) / (window_s / 2)
-        start = mean - slope * window_s / 2
+        # the frame's points as the rotating camera sees them after each step (its attitude
+        # integrated in small rotations), then warped back to the window start
         r = np.eye(3)
-        worst_c = worst_l = 0.0
+        seen = []
         for i in range(steps):
-            r = r @ rodrigues(om[i] * (window_s / steps))
-            tau = (i + 1) * window_s / steps
-            true = image(r)
-            worst_c = max(worst_c, np.abs(image(rodrigues(mean * tau)) - true).max())
-            worst_l = max(worst_l, np.abs(
-                image(rodrigues(start * tau + slope * tau * tau / 2)) - true).max())
-        const.append(worst_c)
-        linear.append(worst_l)
+            r = r @ rodrigues(om[i] * h)
+            seen.append(rays @ r)  # r.T applied to each ray
+        u = np.concatenate(seen)
+        x, y = cam.fx * u[:, 0] / u[:, 2] + cam.cx, cam.fy * u[:, 1] / u[:, 2] + cam.cy
+        const.append(worst(*warp_pinhole(x, y, tau, mean, cam)))
+        linear.append(worst(*warp_pinhole(x, y, tau, mean - slope * window_s / 2, cam,
+                                          omega_slope=slope)))
     return {"windows": len(const), "constant": np.array(const), "linear": np.array(linear)}
 
 
