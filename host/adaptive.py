@@ -36,6 +36,12 @@ Two more levers of the moving mode (same status: prototype, float engine):
   the window's end (:func:`end_view_box`): scene that leaves the view during the window holds
   only early events and would pass the two-sided test along the leaving border. In hardware
   four per-window bounds with the coefficients, compared in the scanner.
+- ``z``: a significance floor on the threshold (:func:`time_test`): a pixel with ``c`` events
+  must pass ``max(thr, z / sqrt(12 c))``. The mean of ``c`` times spread uniformly over the
+  window (a compensated background pixel) scatters by ``1 / sqrt(12 c)`` window lengths about
+  the middle, so a fixed threshold passes a large share of the pixels with few events; the
+  floor asks each pixel for ``z`` standard deviations of that scatter. In hardware a table of
+  ``W * max(thr, z / sqrt(12 c))`` per count, loaded per window, in place of one threshold.
 """
 
 from __future__ import annotations
@@ -163,6 +169,7 @@ class MotionModes:
     two_sided: bool = False
     clip_view: bool = False
     slope: bool = False
+    z: float = 0.0
 
     def __post_init__(self):
         if not (math.isfinite(float(self.switch_rad_s)) and float(self.switch_rad_s) >= 0):
@@ -175,11 +182,14 @@ class MotionModes:
         for name in ("two_sided", "clip_view", "slope"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, not {getattr(self, name)!r}")
+        if isinstance(self.z, bool) or not (math.isfinite(float(self.z)) and float(self.z) >= 0):
+            raise ValueError(f"z must be a number >= 0, not {self.z!r}")
 
     @property
     def retests(self) -> bool:
-        """The moving mode recomputes the engine's score mask (a two-sided or clipped test)."""
-        return self.two_sided or self.clip_view
+        """The moving mode recomputes the engine's score mask (a two-sided, clipped or
+        floored test)."""
+        return self.two_sided or self.clip_view or float(self.z) > 0
 
     def quantum_us(self, still: AlgorithmParams) -> int:
         """The window grid: the gcd of both window lengths."""
@@ -205,11 +215,13 @@ def window_slope(omega_fn: Callable[[int, int], np.ndarray], t_start_us: int,
 
 
 def time_test(count: np.ndarray, time_sum: np.ndarray, thr: float, window_us: int,
-              two_sided: bool = False) -> np.ndarray:
+              two_sided: bool = False, z: float = 0.0) -> np.ndarray:
     """The float reference's time test (:func:`evcollide.golden.reference.time_test`) on a
     window's ``count`` and ``time_sum`` images (sums of ``t - t_start`` in us): a pixel with
     events passes when ``(mean - global mean) / W > thr``, or, ``two_sided``, also when
-    ``(global mean - mean) / W > thr``. An empty window passes nothing."""
+    ``(global mean - mean) / W > thr``. With ``z > 0`` a pixel with ``c`` events is tested
+    against ``max(thr, z / sqrt(12 c))`` instead of ``thr`` (the significance floor of the
+    module docstring). An empty window passes nothing."""
     from evcollide.golden.reference import time_test as reference_test
     c = np.asarray(count).astype(np.int64)
     ts = np.rint(np.asarray(time_sum, dtype=np.float64)).astype(np.int64)
@@ -218,8 +230,15 @@ def time_test(count: np.ndarray, time_sum: np.ndarray, thr: float, window_us: in
     if n_tot == 0:
         return ok
     act = c > 0
-    ok[act] = reference_test(ts[act], c[act], n_tot, s_tot, float(thr), int(window_us),
-                             two_sided)
+    if float(z) <= 0:
+        ok[act] = reference_test(ts[act], c[act], n_tot, s_tot, float(thr), int(window_us),
+                                 two_sided)
+        return ok
+    # one reference test per distinct count: the floor is a threshold per count
+    for n in np.unique(c[act]):
+        sel = c == n
+        t_n = max(float(thr), float(z) / math.sqrt(12.0 * int(n)))
+        ok[sel] = reference_test(ts[sel], c[sel], n_tot, s_tot, t_n, int(window_us), two_sided)
     return ok
 
 
@@ -314,7 +333,7 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
         if moving and modes.retests:
             mp = modes.moving
             sm = time_test(out.count, out.time_sum, out.extra["threshold"], mp.window_us,
-                           modes.two_sided)
+                           modes.two_sided, modes.z)
             if mp.score in ("count", "time_and_count", "time_or_count"):
                 c_ok = out.count >= int(mp.count_min)
                 sm = {"count": c_ok, "time_and_count": sm & c_ok,

@@ -88,6 +88,9 @@ def add_future_options(p: argparse.ArgumentParser, motion: bool = False) -> None
     g.add_argument("--motion-clip-view", action="store_true",
                    help="ego-motion modes: the rotating windows' time test only where the "
                         "scene stays in view to the window's end")
+    g.add_argument("--motion-z", type=float, default=0.0, metavar="Z",
+                   help="ego-motion modes: a pixel with c events must pass max(threshold, "
+                        "Z / sqrt(12 c)) in the rotating windows (0: off)")
 
 
 def future_config(args, camera, params) -> dict:
@@ -217,7 +220,7 @@ def _motion_modes(args):
     """The :class:`~evcollide.host.adaptive.MotionModes` of ``--motion-profile``, or None."""
     name = getattr(args, "motion_profile", None)
     if name is None:
-        for flag in ("motion_two_sided", "motion_clip_view", "motion_slope"):
+        for flag in ("motion_two_sided", "motion_clip_view", "motion_slope", "motion_z"):
             if getattr(args, flag, False):
                 raise InputError.option("--" + flag.replace("_", "-"),
                                         "needs --motion-profile")
@@ -238,6 +241,9 @@ def _motion_modes(args):
         raise InputError.option("--motion-switch", f"must be a rate >= 0 rad/s, not {sw}")
     if not 1 <= rank <= 16:
         raise InputError.option("--motion-rank", f"must be in 1..16, not {rank}")
+    z = float(getattr(args, "motion_z", 0.0) or 0.0)
+    if not (math.isfinite(z) and z >= 0):
+        raise InputError.option("--motion-z", f"must be a number >= 0, not {z}")
     moving = PROFILES[name]
     if args.eps is not None:
         moving = moving.replace(eps=float(args.eps))
@@ -245,7 +251,7 @@ def _motion_modes(args):
     return MotionModes(moving, float(sw), int(rank),
                        two_sided=bool(getattr(args, "motion_two_sided", False)),
                        clip_view=bool(getattr(args, "motion_clip_view", False)),
-                       slope=bool(getattr(args, "motion_slope", False)))
+                       slope=bool(getattr(args, "motion_slope", False)), z=z)
 
 
 def _profile_overrides(params, items, option: str):
@@ -341,8 +347,10 @@ def _score_run(rec, cam, omega, run: Run, args, truth_of, chunks=None, bar=None,
     for out in run_pipeline(rec, cam, omega, cfg, chunks=chunks):
         boxes = truth_of(out)
         req, ign = split_truth(boxes, params.min_extent)
+        each_truth = truth_mask_each(req, ign, params, args.cluster, cam.height, cam.width,
+                                     args.iou)
         tally.add(score_window(req, out.detections, ign, args.iou, mask=out.mask,
-                               scale=params.binning), out.index)
+                               scale=params.binning), out.index, each_truth)
         if tally_end is not None:
             ends = end_boxes(boxes, end_of(out), params.min_extent)
             tally_end.add(score_window(req, out.detections, ign, args.iou, mask=out.mask,
@@ -350,6 +358,18 @@ def _score_run(rec, cam, omega, run: Run, args, truth_of, chunks=None, bar=None,
         if bar is not None:
             bar.update(1)
     return tally, tally_end
+
+
+def truth_mask_each(req, ign, params, cluster: str, height: int, width: int,
+                    iou: float) -> bool:
+    """"Each object" of one window with the truth as mask (host.metrics.truth_mask): the
+    required boxes filled, clustered with the run's method, ``eps`` and ``min_extent``."""
+    from evcollide.host.cluster import cluster_mask
+    from evcollide.host.metrics import score_window, truth_mask
+    m = truth_mask(req, height, width)
+    det = cluster_mask(m, eps=params.eps, min_samples=params.min_samples,
+                       min_extent=params.min_extent, method=cluster)
+    return score_window(req, det, ign, iou, mask=m).each_object
 
 
 def truth_frame(warp: str) -> str:
@@ -379,7 +399,10 @@ def _modes_tally(rec, chunks, run: Run, args, bar=None):
         ends = rec.ground_truth(length, out.t_start_us, frame, ref, extent="end")
         ends = end_boxes(boxes, ends[0] if ends else [], p.min_extent)
         req, ign = split_truth(boxes, p.min_extent)
-        tally.add(score_window(req, out.detections, ign, args.iou, mask=out.mask), out.index)
+        each_truth = truth_mask_each(req, ign, p, args.cluster, cam.height, cam.width,
+                                     args.iou)
+        tally.add(score_window(req, out.detections, ign, args.iou, mask=out.mask), out.index,
+                  each_truth)
         tally_end.add(score_window(req, out.detections, ign, args.iou, mask=out.mask,
                                    iou_truth=ends), out.index)
         if bar is not None:
@@ -563,6 +586,10 @@ def _pct(v: float) -> str:
     return f"{100.0 * v:6.2f}"
 
 
+def _pctn(v: float) -> str:
+    return "   n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else _pct(v)
+
+
 def _num(v: float, fmt: str = "5.2f") -> str:
     return "  n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
 
@@ -572,7 +599,8 @@ def _preset_table(run: Run) -> str:
     when measured, P / R / F1 against the position at the window's end ("at end")."""
     end = bool(run.presets_end)
     head = (f"{'Sequence':18s} {'Windows':>7s}  {'Detection area [%]':>18s}  "
-            f"{'Each object [%]':>15s}  {'Precision':>9s} {'Recall':>6s} {'F1':>5s} "
+            f"{'Each object [%]':>15s}  {'Truth mask [%]':>14s}  {'Precision':>9s} "
+            f"{'Recall':>6s} {'F1':>5s} "
             f"{'Centre [px]':>11s}" + (f"  {'P at end':>8s} {'R at end':>8s} "
                                         f"{'F1 at end':>9s}" if end else ""))
     lines = [head, "-" * len(head)]
@@ -583,7 +611,8 @@ def _preset_table(run: Run) -> str:
         if name == "Total":
             lines.append("-" * len(head))
         line = (f"{name:18s} {s['windows']:7d}  {_pct(s['detection_area']):>18s}  "
-                f"{_pct(s['each_object']):>15s}  {_num(s['precision']):>9s} "
+                f"{_pct(s['each_object']):>15s}  {_pctn(s['each_object_truth_mask']):>14s}  "
+                f"{_num(s['precision']):>9s} "
                 f"{_num(s['recall']):>6s} {_num(s['f1']):>5s} "
                 f"{_num(s['centre_error_px'], '5.1f'):>11s}")
         if end and t_end is not None:
@@ -613,6 +642,7 @@ def _compare_table(runs: list[Run]) -> str:
 def _recording_table(runs: list[Run]) -> str:
     head = (f"{'Recording':24s} {'Run':>22s} {'Warp':>7s} {'Windows':>7s} {'w/ obj':>6s} "
             f"{'Found [%]':>9s} {'False alarm [%]':>15s} {'Area [%]':>8s} {'Each [%]':>8s} "
+            f"{'Truth mask [%]':>14s} "
             f"{'P':>5s} {'R':>5s} {'F1':>5s}")
     lines = [head, "-" * len(head)]
     for r in runs:
@@ -622,6 +652,7 @@ def _recording_table(runs: list[Run]) -> str:
                          f"{s['windows']:7d} {s['windows_with_objects']:6d} "
                          f"{_pct(s['found']):>9s} {_pct(s['false_alarm_rate']):>15s} "
                          f"{_pct(s['detection_area']):>8s} {_pct(s['each_object']):>8s} "
+                         f"{_pctn(s['each_object_truth_mask']):>14s} "
                          f"{_num(s['precision']):>5s} {_num(s['recall']):>5s} "
                          f"{_num(s['f1']):>5s}")
     return "\n".join(lines)
@@ -651,7 +682,7 @@ def _run_doc(r: Run) -> dict:
         "moving": asdict(r.modes.moving), "switch_rad_s": r.modes.switch_rad_s,
         "rank": r.modes.rank, "lookback_us": r.modes.lookback_us,
         "two_sided": r.modes.two_sided, "clip_view": r.modes.clip_view,
-        "slope": r.modes.slope}
+        "slope": r.modes.slope, "z": r.modes.z}
     end = {"overall": r.overall(end=True).summary() if r.presets_end else None,
            "presets": {n: _iou_keys(t.summary()) for n, t in r.presets_end.items()}}
     if end["overall"] is not None:
@@ -776,7 +807,8 @@ def run_evaluate(args) -> int:
                 f", erosion rank {r.modes.rank}"
                 + (", two-sided" if r.modes.two_sided else "")
                 + (", clipped to the end view" if r.modes.clip_view else "")
-                + (", warp with the rate's slope" if r.modes.slope else "") + ")")
+                + (", warp with the rate's slope" if r.modes.slope else "")
+                + (f", significance floor z {r.modes.z:g}" if r.modes.z else "") + ")")
             print(f"\nprofile {r.profile}, warp {r.warp}, window {r.params.window_us / 1000:g} ms"
                   + modes)
             print(_preset_table(r))

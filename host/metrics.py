@@ -44,6 +44,14 @@ Per window (:func:`score_window`):
 * **centre error**: the Euclidean distance in pixels between the centres (``min + (max - min)
   // 2`` per axis, as the clustering stage computes it) of each matched pair.
 
+**Each object with the truth as mask** (:func:`truth_mask`): the required boxes of the window,
+filled, are the mask a perfect detector would hand the clustering stage; clustered as the
+detector's mask is (same method, ``eps``, ``min_extent``) and scored as above, its "each object"
+tells whether the window's objects can be told apart at all by clustering a mask: objects whose
+boxes overlap or come within ``eps`` merge into one detection. It is the reference against
+which a profile's "each object" is read (not a strict bound: a sparse mask can split two
+overlapping boxes where their filled union cannot).
+
 Totals (:class:`Tally`) are window rates (detection area, each object, all found, false alarm)
 and micro-averaged precision / recall / F1 over all windows. Conventions where a rate has no
 denominator: precision is 1 with no counted detection, recall is 1 with no required object,
@@ -60,7 +68,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["BoxT", "WindowScore", "Tally", "score_window", "split_truth", "as_box", "iou",
+__all__ = ["BoxT", "WindowScore", "Tally", "score_window", "split_truth", "as_box", "iou", "truth_mask",
            "overlaps", "box_centre", "coverage"]
 
 #: (row_min, col_min, row_max, col_max), inclusive, full-resolution pixels.
@@ -81,6 +89,16 @@ def as_box(b) -> BoxT:
     if r1 < r0 or c1 < c0:
         raise ValueError(f"box {b!r} has max < min")
     return r0, c0, r1, c1
+
+
+def truth_mask(required: Sequence, height: int, width: int) -> np.ndarray:
+    """A (height, width) bool mask with every pixel of the ``required`` boxes set (inclusive
+    bounds, clipped to the frame): the mask of a perfect detector (module docstring)."""
+    m = np.zeros((int(height), int(width)), dtype=bool)
+    for b in required:
+        r0, c0, r1, c1 = as_box(b)
+        m[max(r0, 0):max(r1 + 1, 0), max(c0, 0):max(c1 + 1, 0)] = True
+    return m
 
 
 def overlaps(a: BoxT, b: BoxT) -> bool:
@@ -280,9 +298,17 @@ class Tally:
     fn: int = 0
     centre_error_sum: float = 0.0
     centre_pairs: int = 0
+    truth_mask_windows: int = 0
+    truth_mask_each: int = 0
     failures: list[int] = field(default_factory=list)
 
-    def add(self, s: WindowScore, index: int | None = None) -> None:
+    def add(self, s: WindowScore, index: int | None = None,
+            truth_mask_each: bool | None = None) -> None:
+        """Count one window's score; ``truth_mask_each``: the window's "each object" with the
+        truth as mask (None: not measured)."""
+        if truth_mask_each is not None:
+            self.truth_mask_windows += 1
+            self.truth_mask_each += bool(truth_mask_each)
         self.windows += 1
         self.detection_area += s.detection_area
         self.each_object += s.each_object
@@ -304,7 +330,8 @@ class Tally:
     def merge(self, other: "Tally") -> None:
         for f in ("windows", "detection_area", "each_object", "windows_with_objects",
                   "all_found", "false_alarm_windows", "objects", "detections", "false_alarms",
-                  "tp", "fp", "fn", "centre_error_sum", "centre_pairs"):
+                  "tp", "fp", "fn", "centre_error_sum", "centre_pairs", "truth_mask_windows",
+                  "truth_mask_each"):
             setattr(self, f, getattr(self, f) + getattr(other, f))
 
     @property
@@ -326,6 +353,8 @@ class Tally:
             "windows": self.windows,
             "detection_area": _ratio(self.detection_area, self.windows, 1.0),
             "each_object": _ratio(self.each_object, self.windows, 1.0),
+            "each_object_truth_mask": _ratio(self.truth_mask_each, self.truth_mask_windows,
+                                             float("nan")),
             "precision": self.precision, "recall": self.recall, "f1": self.f1,
             "centre_error_px": (self.centre_error_sum / self.centre_pairs
                                 if self.centre_pairs else float("nan")),

@@ -297,6 +297,28 @@ def test_time_test_two_sided_and_the_reference_form():
     assert not time_test(np.zeros((2, 2)), np.zeros((2, 2)), 0.0, 10_000, True).any()
 
 
+def test_time_test_significance_floor():
+    from evcollide.host.adaptive import MotionModes, time_test
+    from evcollide.golden.params import profile
+    # global mean 5 ms of a 10 ms window; pixel a: one event at 8 ms (score 0.3), pixel b:
+    # four events with mean 8 ms (score 0.3), pixel c: the balancing early events
+    count = np.array([[1, 4, 5]])
+    time_sum = np.array([[8_000, 32_000, 10_000]])
+    assert time_test(count, time_sum, 0.15, 10_000).tolist() == [[True, True, False]]
+    # z = 1.5: pixel a needs 1.5 / sqrt(12) = 0.433 > 0.3 and fails, b needs 0.217 and passes
+    assert time_test(count, time_sum, 0.15, 10_000, z=1.5).tolist() == [[False, True, False]]
+    # the floor never lowers the threshold: z = 0.1 floors at 0.029 < 0.15 (as z = 0)
+    assert np.array_equal(time_test(count, time_sum, 0.15, 10_000, z=0.1),
+                          time_test(count, time_sum, 0.15, 10_000))
+    assert time_test(count, time_sum, 0.35, 10_000, z=0.1).tolist() == [[False, False, False]]
+    # two-sided: c's mean 2 ms (score -0.3, 5 events) passes with the floor at 0.19
+    assert time_test(count, time_sum, 0.15, 10_000, True, 1.5).tolist() == [[False, True, True]]
+    moving = profile("rotating_open")
+    assert MotionModes(moving, z=1.0).retests and not MotionModes(moving).retests
+    with pytest.raises(ValueError):
+        MotionModes(moving, z=-1.0)
+
+
 def test_end_view_box_clips_the_side_that_leaves_the_view():
     from evcollide.golden.params import profile
     from evcollide.golden.types import Camera
@@ -332,8 +354,25 @@ def test_motion_two_sided_clip_view_options(tmp_path):
                "12", "--motion-two-sided", "--motion-clip-view")
     modes = doc["runs"][0]["modes"]
     assert modes["two_sided"] is True and modes["clip_view"] is True, modes
-    assert modes["slope"] is False, modes
+    assert modes["slope"] is False and modes["z"] == 0.0, modes
     assert doc["presets"]["dynamic_1"]["windows"] == 3, doc["presets"]["dynamic_1"]
+
+
+def test_motion_z_option(tmp_path, capsys, monkeypatch):
+    # --motion-z reaches the moving windows' time test
+    import evcollide.host.adaptive as adaptive
+    seen = []
+    real = adaptive.time_test
+    monkeypatch.setattr(adaptive, "time_test", lambda *a: seen.append(a[5]) or real(*a))
+    doc = _run(tmp_path, "--preset", "dynamic_1", "--seed", "3", "--duration", "0.06",
+               "--motion-profile", "rotating_open", "--motion-switch", "0", "--motion-z", "1")
+    assert doc["runs"][0]["modes"]["z"] == 1.0 and seen == [1.0, 1.0, 1.0], seen
+    assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
+                 "--motion-z", "1"]) == 2
+    assert "--motion-z: needs --motion-profile" in capsys.readouterr().err
+    assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
+                 "--motion-profile", "rotating_open", "--motion-z", "-1"]) == 2
+    assert "--motion-z: must be a number >= 0" in capsys.readouterr().err
 
 
 def test_motion_slope_option(tmp_path, capsys, monkeypatch):

@@ -165,3 +165,33 @@ def test_iou_truth_changes_only_the_iou_matching():
     check(s_old, detection_area=True, tp=0, fp=1, fn=1)
     with pytest.raises(ValueError):
         score_window([trail], d, iou_truth=[])
+
+
+def test_each_object_with_the_truth_as_mask():
+    # The required boxes filled are a perfect detector's mask; clustered with the run's eps,
+    # two objects apart get one detection each, two whose boxes overlap or come within eps
+    # merge: "each object" fails for any detector that clusters a mask.
+    from evcollide.golden.params import AlgorithmParams
+    from evcollide.host.evaluate import truth_mask_each
+    from evcollide.host.metrics import truth_mask
+    m = truth_mask([(2, 3, 4, 5), (-3, 8, 1, 300)], 10, 12)     # clipped to the frame
+    assert m.sum() == 3 * 3 + 2 * 4 and m[0, 11] and not m[2, 7], m.astype(int)
+    p = AlgorithmParams(eps=20.0)
+    apart = [(10, 10, 29, 29), (10, 80, 29, 99)]                # 50 px apart
+    near = [(10, 10, 29, 29), (10, 45, 29, 64)]                 # 16 px apart, within eps 20
+    crossing = [(10, 10, 29, 29), (20, 20, 39, 39)]             # overlapping boxes
+    assert truth_mask_each(apart, [], p, "fast", 120, 160, 0.5) is True
+    assert truth_mask_each(near, [], p, "fast", 120, 160, 0.5) is False
+    assert truth_mask_each(near, [], p.replace(eps=10.0), "sklearn", 120, 160, 0.5) is True
+    assert truth_mask_each(crossing, [], p.replace(eps=1.0), "fast", 120, 160, 0.5) is False
+    assert truth_mask_each([], [], p, "fast", 120, 160, 0.5) is True   # empty window
+    t = Tally()
+    t.add(score_window(apart, [det(*apart[0]), det(*apart[1])]), 0, True)
+    t.add(score_window(near, [det(*near[0]), det(*near[1])]), 1, False)
+    t.add(score_window([], []), 2)                              # not measured
+    s = t.summary()
+    assert s["each_object"] == 1.0 and s["each_object_truth_mask"] == 0.5, s
+    u = Tally()
+    u.merge(t)
+    assert u.summary()["each_object_truth_mask"] == 0.5
+    assert math.isnan(Tally().summary()["each_object_truth_mask"])
