@@ -296,7 +296,8 @@ class PipelineConfig:
     ``frac_bits`` (F, of the mean and threshold); ``time_shift`` (None: derived, see
     :attr:`time_shift`); ``warp`` (:class:`WarpFormat`, None: designed for the
     frame); ``cx_fx``, ``cy_fx`` (principal point with ``warp.coord_frac`` fraction bits, None:
-    the frame centre); ``score``, ``count_min``, ``morphology`` (as in AlgorithmParams);
+    the frame centre); ``score``, ``count_min``, ``morphology``, ``support`` (as in
+    AlgorithmParams; ``support`` > 0 puts a 3x3 support stage before the 4x4 stages);
     ``status_bits`` (width of the status counters, which saturate); ``name`` (preset name);
     ``warp_origin_us`` (the warp's reference time, as an offset from the window start in
     ``[0, W - 1]``: 0 warps to the window start as published, ``W // 2`` to its centre; the
@@ -317,6 +318,7 @@ class PipelineConfig:
     score: str = "time"
     count_min: int = 1
     morphology: str = "open"
+    support: int = 0
     status_bits: int = 32
     name: str = "custom"
     warp_origin_us: int = 0
@@ -343,6 +345,7 @@ class PipelineConfig:
         if self.score not in SCORES:
             raise ValueError(f"score must be one of {', '.join(SCORES)}, not {self.score!r}")
         morphology_stages(self.morphology)
+        _set("support", _check_int("support", self.support, 0, 8))
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
         W, T = self.window_us, self.time_bits
         if self.time_shift is None:
@@ -406,7 +409,7 @@ class PipelineConfig:
     def from_params(cls, params: AlgorithmParams, camera, **fx) -> "PipelineConfig":
         """The configuration that runs ``params`` on ``camera`` (a :class:`Camera` or a
         ``(width, height)`` pair): window, binning, score, count_min and morphology from
-        ``params``; the principal point from the camera's intrinsics (else the frame centre);
+        ``params`` (and its support filter); the principal point from the camera's intrinsics (else the frame centre);
         the warp formats designed for the frame and the camera's focal lengths. ``fx``
         overrides fields (e.g. ``time_bits=12``) or the design knobs ``warp_order``,
         ``max_rate``, ``f_range``. The name is the matching preset's when the frame and binning
@@ -429,7 +432,7 @@ class PipelineConfig:
         kw = {"width": width, "height": height, "binning": params.binning,
               "window_us": int(params.window_us), "score": params.score,
               "count_min": int(params.count_min), "morphology": params.morphology,
-              "warp_origin_us": int(params.warp_origin_us), "name": name}
+              "support": int(params.support), "warp_origin_us": int(params.warp_origin_us), "name": name}
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)
@@ -607,7 +610,14 @@ class PipelineConfig:
 
     @property
     def morphology_stages(self) -> tuple[str, ...]:
+        """The 4x4 stages of ``morphology``, in order."""
         return morphology_stages(self.morphology)
+
+    @property
+    def mask_stages(self) -> tuple[str, ...]:
+        """Every line-buffered stage after the scanner, in order: ``support`` (when
+        ``support`` > 0), then :attr:`morphology_stages`."""
+        return (("support",) if self.support else ()) + self.morphology_stages
 
     @property
     def status_max(self) -> int:
@@ -706,7 +716,7 @@ class PipelineConfig:
         bpp = self.count_bits + self.sum_bits
         words, lanes = _ebr_lanes(self.pixels, bpp)
         ebr_banks = 2 * words
-        ebr_lines = len(self.morphology_stages) * math.ceil(self.acc_width / 4096)
+        ebr_lines = len(self.mask_stages) * math.ceil(self.acc_width / 4096)
         total = ebr_banks + ebr_lines
         return {"preset": self.name, "frame": (self.acc_width, self.acc_height),
                 "bits_per_pixel": bpp, "pixels": self.pixels, "bank_bits": bpp * self.pixels,

@@ -9,8 +9,8 @@ name). Each is usable on its own, on the same inputs an RTL testbench feeds to t
 * :class:`Accumulator`: two banks of saturating ``count`` and ``tsum``, totals ``N`` and ``S``.
 * :class:`MeanUnit`: ``K_fx`` from the totals and the window's threshold, one division.
 * :class:`Scanner`: the per-pixel test in raster order, clearing the bank.
-* :class:`Erode4x4`, :class:`Dilate4x4`: the morphology stages (golden.morphology, OpenCV
-  semantics).
+* :class:`Support3x3` (when ``config.support`` > 0), :class:`Erode4x4`, :class:`Dilate4x4`:
+  the mask stages (golden.morphology, OpenCV semantics).
 * :class:`MaskOutput`: the mask and the end-of-window status record.
 
 :class:`GoldenPipeline` chains them for one window (:meth:`GoldenPipeline.process_window`) or a
@@ -35,12 +35,12 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .config import _STAGES, COEFF_NAMES, PipelineConfig, WindowCoeffs
-from .morphology import dilate4x4, erode4x4
+from .morphology import dilate4x4, erode4x4, support3x3
 from .types import EVENT_DTYPE
 
 __all__ = [
     "rshift_round", "WindowClock", "WarpResult", "WarpUnit", "AccumulateResult", "Accumulator",
-    "MeanUnit", "Scanner", "Erode4x4", "Dilate4x4", "WindowStatus", "MaskOutput",
+    "MeanUnit", "Scanner", "Support3x3", "Erode4x4", "Dilate4x4", "WindowStatus", "MaskOutput",
     "GoldenWindow", "GoldenPipeline",
 ]
 
@@ -647,6 +647,20 @@ class Scanner:
 
 
 # ---------------------------------------------------------------------------------------------
+class Support3x3:
+    """The support filter: a bit stays set when at least ``k`` of its 8 neighbours are set
+    (rows r-1..r+1, columns c-1..c+1, outside the image counts as clear;
+    golden.morphology.support3x3). It runs before the 4x4 stages."""
+
+    op = "support"
+
+    def __init__(self, k: int):
+        self.k = int(k)
+
+    def __call__(self, mask: np.ndarray) -> np.ndarray:
+        return support3x3(mask, self.k)
+
+
 class Erode4x4:
     """4x4 erosion, ``cv2.erode`` with ``np.ones((4, 4))``: anchor (2, 2), rows r-2..r+1 and
     columns c-2..c+1, outside the image counts as set (golden.morphology.erode4x4)."""
@@ -754,7 +768,8 @@ class GoldenPipeline:
     """The whole pipeline of one configuration, block by block (see the module docstring).
 
     Stage objects are attributes (``clock``, ``warp``, ``accumulator``, ``mean_unit``,
-    ``scanner``, ``morphology`` (tuple of Erode4x4 / Dilate4x4 per ``config.morphology``),
+    ``scanner``, ``morphology`` (tuple of Support3x3 / Erode4x4 / Dilate4x4 per
+    ``config.mask_stages``),
     ``mask_output``) so tests can drive each on its own.
     """
 
@@ -767,8 +782,9 @@ class GoldenPipeline:
         self.accumulator = Accumulator(config)
         self.mean_unit = MeanUnit(config)
         self.scanner = Scanner(config)
-        self.morphology = tuple(Erode4x4() if s == "erode" else Dilate4x4()
-                                for s in config.morphology_stages)
+        self.morphology = tuple(
+            Support3x3(config.support) if s == "support" else
+            Erode4x4() if s == "erode" else Dilate4x4() for s in config.mask_stages)
         self.mask_output = MaskOutput(config)
 
     def check_events(self, events: np.ndarray, t_start_us: int) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 from .params import MORPHOLOGIES
 
 __all__ = ["KERNEL", "ANCHOR", "erode4x4", "dilate4x4", "open4x4", "close4x4",
-           "apply_morphology"]
+           "apply_morphology", "support3x3"]
 
 #: Kernel size (square) and the anchor OpenCV uses for it (row, column).
 KERNEL = 4
@@ -83,6 +83,31 @@ def dilate4x4(m: np.ndarray) -> np.ndarray:
     is set (outside counts as clear), as ``cv2.dilate`` with a 4x4 kernel of ones."""
     m = _check(m)
     return _slide(_slide(m, 1, False, np.logical_or), 0, False, np.logical_or)
+
+
+def support3x3(m: np.ndarray, k: int) -> np.ndarray:
+    """Support filter: ``out[r, c]`` is set iff ``m[r, c]`` is set and at least ``k`` of its
+    8 neighbours (rows ``r-1 .. r+1``, columns ``c-1 .. c+1``, outside the image counting as
+    clear) are set. ``k`` = 0 returns a copy. It runs before the 4x4 stages: an isolated
+    noise pixel has no set neighbour, a pixel of an object's outline has two, so ``k`` = 1
+    removes scattered background activity that the closing would otherwise merge into
+    blobs (docs/evaluation.md, "Background activity"). The oracle is ``cv2.filter2D`` with a
+    3x3 kernel of ones less its centre and ``BORDER_CONSTANT`` 0 (tests)."""
+    m = _check(m)
+    k = int(k)
+    if not 0 <= k <= 8:
+        raise ValueError(f"support k must be in 0..8, not {k}")
+    if k == 0:
+        return m.copy()
+    h, w = m.shape
+    p = np.zeros((h + 2, w + 2), dtype=np.uint8)
+    p[1:h + 1, 1:w + 1] = m
+    n = np.zeros((h, w), dtype=np.uint8)
+    for dr in (0, 1, 2):
+        for dc in (0, 1, 2):
+            if (dr, dc) != (1, 1):
+                n += p[dr:dr + h, dc:dc + w]
+    return m & (n >= k)
 
 
 def open4x4(m: np.ndarray) -> np.ndarray:

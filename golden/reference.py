@@ -26,7 +26,9 @@ from the published code):
    evaluated exactly as ``time_sum * N - S * count > thr * window_us * count * N`` (integer left
    side), so ties at the threshold are decided without division rounding; ``count`` sets it
    iff ``count >= params.count_min``; ``time_and_count`` / ``time_or_count`` combine the two.
-8. **Morphology** per ``params.morphology`` (:func:`golden.morphology.apply_morphology`).
+8. **Morphology**: the support filter when ``params.support`` > 0
+   (:func:`golden.morphology.support3x3`), then ``params.morphology``
+   (:func:`golden.morphology.apply_morphology`).
 
 Everything is vectorised over events and pixels.
 """
@@ -37,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .morphology import apply_morphology
+from .morphology import apply_morphology, support3x3
 from .params import WARPS, AlgorithmParams
 from .types import EVENT_DTYPE, Camera
 from .warp import warp_none, warp_pinhole, warp_seed
@@ -217,7 +219,7 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
         score_mask = time_ok & count_ok
     else:  # time_or_count (AlgorithmParams validates the name)
         score_mask = time_ok | count_ok
-    mask = apply_morphology(score_mask, params.morphology)
+    mask = apply_morphology(support3x3(score_mask, params.support), params.morphology)
     return WindowImages(count=count, time_sum=tsum_flat.reshape(gh, gw), score=score,
                         score_mask=score_mask, mask=mask, events=int(events.shape[0]),
                         events_in_frame=n_in, dropped_out_of_frame=int(events.shape[0]) - n_in,

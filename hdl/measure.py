@@ -218,7 +218,7 @@ def measure_throughput(config: PipelineConfig | None = None, per_window: int = 2
         "pixels_per_clock": round(pix.size / int(pix[-1] - pix[0] + 1), 4),
         "close_to_mask_done": int(out_c[end0] - close),
         "ideal_scan": cfg.pixels,
-        "morph_rows": len(cfg.morphology_stages),
+        "morph_rows": len(cfg.mask_stages),
         "sim_cycles_per_s": round(res.cycles / wall),
     }
 

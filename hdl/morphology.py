@@ -43,7 +43,7 @@ from amaranth.lib.wiring import In, Out
 
 from .checks import check_int, reject
 
-__all__ = ["Erode4x4", "Dilate4x4", "MorphologyChain"]
+__all__ = ["Support3x3", "Erode4x4", "Dilate4x4", "MorphologyChain"]
 
 
 class _Morph4x4(wiring.Component):
@@ -251,6 +251,141 @@ class _Morph4x4(wiring.Component):
         return m
 
 
+class Support3x3(wiring.Component):
+    """Support filter: output ``(r, c)`` is input ``(r, c)`` and-ed with "at least ``k`` of its
+    8 neighbours are set" (rows ``r-1 .. r+1``, columns ``c-1 .. c+1``, outside the frame
+    counting as clear). Golden twin: :func:`evcollide.golden.morphology.support3x3`.
+
+    Parameters: ``width``, ``height`` (ints >= 2), ``k`` (1..8, fixed at elaboration). Members
+    and stream contract as :class:`Erode4x4` (whole frames, raster order, one bit a transfer).
+
+    Structure: a line buffer (``width`` words of 2 bits, LUT RAM: rows r-1 and r-2 of each
+    column) and a 3-column window of 3-bit column vectors. The block walks *items*: the
+    frame's inputs ``(r, c)``, then ``width + 1`` virtual items with a clear bit (row ``H``,
+    and ``(H + 1, 0)``) that flush the last row. Item ``(r, c)`` reads column ``c``'s two
+    rows above, writes its own bit below them, and emits output ``(r - 1, c - 1)`` (``c``
+    >= 1, ``r`` >= 1) or, at ``c`` = 0, the previous row's last column ``(r - 2, W - 1)`` (``r``
+    >= 2). So each item emits at most one output, the virtual items emit the last row, and
+    every frame's ``H x W`` outputs come out in raster order.
+
+    Timing: one item a clock while the output side keeps up (the same output register and
+    skid register as the 4x4 stages: ``i_stream.ready`` never depends combinationally on
+    ``o_stream.ready``); output ``(r, c)`` one clock after input ``(r + 1, c + 1)``; the flush
+    holds the input for ``width + 1`` clocks after a frame's last input (the 4x4 stages flush
+    while the next frame streams; this stage runs once a window, so the bubble costs
+    ``width + 1`` clocks of the scan, not throughput); reset discards a partial frame.
+    """
+
+    def __init__(self, width: int, height: int, k: int):
+        self._width = check_int(self, "width", width, 2)
+        self._height = check_int(self, "height", height, 2)
+        self._k = check_int(self, "k", k, 1, 8)
+        super().__init__({
+            "i_stream": In(stream.Signature(1)),
+            "o_stream": Out(stream.Signature(1)),
+        })
+
+    @property
+    def width(self) -> int:
+        return self._width
+
+    @property
+    def height(self) -> int:
+        return self._height
+
+    @property
+    def k(self) -> int:
+        return self._k
+
+    def elaborate(self, platform):
+        m = Module()
+        W, H, K = self._width, self._height, self._k
+        i, o = self.i_stream, self.o_stream
+
+        # lb[c] = (in(r-1, c), in(r-2, c)) in bits 0, 1 for the row r of the next item of
+        # column c; read asynchronously at the item's column (a register), written the same
+        # clock: a read sees the memory before this clock's write (hdl/bank.py).
+        m.submodules.lb = lb = Memory(shape=2, depth=W, init=[], attrs={"no_rw_check": 1})
+        wr = lb.write_port()
+        rd = lb.read_port(domain="comb")
+
+        # Position of the next item; rows H (and H + 1, column 0 only) are the flush.
+        r = Signal(range(H + 2))
+        c = Signal(range(W))
+        # Flags kept with the counters: r == 0, r >= 1, r >= 2, c == 0, c == W - 1, virtual
+        # (r >= H), and the last item of the frame (r == H + 1).
+        r0 = Signal(init=1)
+        r_ge1 = Signal()
+        r_ge2 = Signal()
+        c0 = Signal(init=1)
+        c_last = Signal()
+        virt = Signal()
+        last_item = Signal()
+        # The window: a = column c-2, b = column c-1; bits 0, 1, 2 = rows r-2, r-1, r.
+        a = Signal(3)
+        b = Signal(3)
+
+        skid_valid = Signal()
+        skid_val = Signal()
+        out_ok = Signal()
+        m.d.comb += out_ok.eq(~skid_valid)
+
+        step = Signal()
+        m.d.comb += [
+            i.ready.eq(out_ok & ~virt),
+            step.eq(out_ok & (virt | i.valid)),
+            rd.addr.eq(c),
+        ]
+        bit = Mux(virt, 0, i.payload)
+        top = Mux(r0, 0, rd.data[1])
+        mid = Mux(r0, 0, rd.data[0])
+        v = Cat(top, mid, bit)
+
+        def decide(centre, neighbours):
+            total = sum((n.as_unsigned() for n in neighbours), Const(0, 4))
+            return centre & (total >= K)
+
+        v_emit = Signal()
+        v_val = Signal()
+        with m.If(step):
+            m.d.comb += [wr.addr.eq(c), wr.data.eq(Cat(bit, mid)), wr.en.eq(1)]
+            with m.If(c0):
+                # the previous row's last column: columns W-2, W-1 and a clear column W
+                m.d.comb += [
+                    v_emit.eq(r_ge2),
+                    v_val.eq(decide(b[1], [a[0], a[1], a[2], b[0], b[2]])),
+                ]
+                m.d.sync += [a.eq(0), b.eq(v)]
+            with m.Else():
+                m.d.comb += [
+                    v_emit.eq(r_ge1),
+                    v_val.eq(decide(b[1], [a[0], a[1], a[2], b[0], b[2], v[0], v[1], v[2]])),
+                ]
+                m.d.sync += [a.eq(b), b.eq(v)]
+            # the next item
+            with m.If(last_item):
+                m.d.sync += [r.eq(0), c.eq(0), r0.eq(1), r_ge1.eq(0), r_ge2.eq(0), c0.eq(1),
+                             c_last.eq(0), virt.eq(0), last_item.eq(0)]
+            with m.Elif(c_last):
+                m.d.sync += [r.eq(r + 1), c.eq(0), r0.eq(0), r_ge1.eq(1), r_ge2.eq(r >= 1),
+                             c0.eq(1), c_last.eq(0), virt.eq(r + 1 >= H),
+                             last_item.eq(r + 1 == H + 1)]
+            with m.Else():
+                m.d.sync += [c.eq(c + 1), c0.eq(0), c_last.eq(c + 1 == W - 1)]
+
+        # Output register and skid register, as in the 4x4 stages.
+        with m.If(~o.valid | o.ready):
+            with m.If(skid_valid):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(skid_val), skid_valid.eq(0)]
+            with m.Elif(v_emit):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(v_val)]
+            with m.Else():
+                m.d.sync += o.valid.eq(0)
+        with m.Elif(v_emit):
+            m.d.sync += [skid_valid.eq(1), skid_val.eq(v_val)]
+        return m
+
+
 class Erode4x4(_Morph4x4):
     """4x4 erosion (AND over rows r-2..r+1, columns c-2..c+1; outside the frame counts as 1).
 
@@ -288,9 +423,11 @@ class Dilate4x4(_Morph4x4):
 
 
 class MorphologyChain(wiring.Component):
-    """The 4x4 stages of ``config.morphology`` in order (``open``: Erode4x4, Dilate4x4;
-    ``close_open``: Dilate4x4, Erode4x4, Erode4x4, Dilate4x4; ``none``: a wire), chosen at
-    elaboration time (golden twin: the ``GoldenPipeline.morphology`` stages).
+    """The stages of ``config.mask_stages`` in order: Support3x3 when ``config.support`` > 0,
+    then the 4x4 stages of ``config.morphology`` (``open``: Erode4x4, Dilate4x4;
+    ``close_open``: Dilate4x4, Erode4x4, Erode4x4, Dilate4x4; ``none``: none; no stage at all:
+    a wire), chosen at elaboration time (golden twin: the ``GoldenPipeline.morphology``
+    stages).
 
     Members: ``i_stream`` / ``o_stream`` (``stream.Signature(1)``, whole frames of
     ``acc_width x acc_height`` in raster order). Throughput one pixel a clock; latency the sum
@@ -303,7 +440,7 @@ class MorphologyChain(wiring.Component):
             raise reject(self, TypeError(f"MorphologyChain config must be a PipelineConfig, "
                                          f"not {config!r}"))
         self._config = config
-        self._stages = config.morphology_stages
+        self._stages = config.mask_stages
         super().__init__({
             "i_stream": In(stream.Signature(1)),
             "o_stream": Out(stream.Signature(1)),
@@ -318,7 +455,11 @@ class MorphologyChain(wiring.Component):
         cfg = self._config
         src = wiring.flipped(self.i_stream)
         for n, kind in enumerate(self._stages):
-            block = (Erode4x4 if kind == "erode" else Dilate4x4)(cfg.acc_width, cfg.acc_height)
+            if kind == "support":
+                block = Support3x3(cfg.acc_width, cfg.acc_height, cfg.support)
+            else:
+                block = (Erode4x4 if kind == "erode" else Dilate4x4)(cfg.acc_width,
+                                                                      cfg.acc_height)
             m.submodules[f"{kind}{n}"] = block
             wiring.connect(m, src, block.i_stream)
             src = block.o_stream

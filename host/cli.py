@@ -91,6 +91,9 @@ def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--score", default=None, help=f"one of {', '.join(SCORES)}")
     g.add_argument("--count-min", type=int, default=None)
     g.add_argument("--morphology", default=None, help=f"one of {', '.join(MORPHOLOGIES)}")
+    g.add_argument("--support", type=int, default=None, metavar="K",
+                   help="support filter before the morphology: keep a mask pixel only when K "
+                        "of its 8 neighbours are set (0: off; the default profile's 1)")
     g.add_argument("--binning", type=int, default=None, help="1, 2, 4 or 8")
     g.add_argument("--warp", default="pinhole", help=f"one of {', '.join(WARPS)}")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
@@ -123,9 +126,12 @@ def _params(args):
         raise InputError.option("--binning", f"must be 1, 2, 4 or 8, not {args.binning}")
     if args.count_min is not None and args.count_min < 1:
         raise InputError.option("--count-min", f"must be >= 1, not {args.count_min}")
+    support = getattr(args, "support", None)
+    if support is not None and not 0 <= support <= 8:
+        raise InputError.option("--support", f"must be in 0..8, not {support}")
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
-                     morphology=args.morphology, binning=args.binning)
+                     morphology=args.morphology, binning=args.binning, support=support)
     cap = getattr(args, "threshold_cap", None)
     if cap is not None:
         if str(cap).strip().lower() == "none":
@@ -362,7 +368,8 @@ def cmd_verilog(args) -> int:
                                 f"{args.preset!r}")
     prof = PROFILES[args.profile]
     cfg = PipelineConfig.preset(args.preset, window_us=prof.window_us, score=prof.score,
-                                count_min=prof.count_min, morphology=prof.morphology)
+                                count_min=prof.count_min, morphology=prof.morphology,
+                                support=prof.support)
     info = export_verilog(cfg, Path(args.output))
     print(f"wrote {args.output}: module {info['module']}, {len(info['ports'])} ports "
           f"(docs/hardware.md lists them)")

@@ -147,6 +147,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="a static-camera recording, scored against truth from its events "
                         "(repeatable)")
     _add_input_options(p)
+    p.add_argument("--add-noise-hz", type=float, default=None, metavar="RATE",
+                   help="recordings: add Poisson background activity at RATE Hz per pixel to "
+                        "what the detector sees (the truth keeps the recording's own events); "
+                        "presets: use --set noise_hz=RATE")
     p.add_argument("--max-windows", type=int, default=None,
                    help="at most this many windows per recording")
     p.add_argument("--json", default=None, help="write every figure as JSON")
@@ -570,10 +574,19 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
             truth = truths[key]
             bar = _bar(None, show_bar, Path(path).name)
             run_w = Run(r.profile, params, warp)
+            chunks = None
+            if args.add_noise_hz:
+                from evcollide.host.filters import add_background_activity
+                chunks = add_background_activity(rec.chunks(), cam.width, cam.height,
+                                                 args.add_noise_hz, seed=0)
+                note = (f"{Path(path).name}: {args.add_noise_hz:g} Hz per pixel of background "
+                        f"activity added (seed 0)")
+                if note not in r.notes:
+                    r.notes.append(note)
             try:
                 t, _ = _score_run(rec, cam, omega, run_w, args,
                                lambda o: truth[o.index] if o.index < len(truth) else [],
-                               bar=bar)
+                               chunks=chunks, bar=bar)
             finally:
                 if bar is not None:
                     bar.close()
@@ -773,6 +786,13 @@ def run_evaluate(args) -> int:
         raise InputError.option("--iou", f"must be in (0, 1], not {args.iou}")
     if args.max_windows is not None and args.max_windows < 1:
         raise InputError.option("--max-windows", f"must be >= 1, not {args.max_windows}")
+    noise = args.add_noise_hz
+    if noise is not None:
+        if not (math.isfinite(noise) and noise >= 0):
+            raise InputError.option("--add-noise-hz", f"must be a rate >= 0 Hz, not {noise}")
+        if not args.recording:
+            raise InputError.option("--add-noise-hz", "applies to --recording (presets: "
+                                    "--set noise_hz=RATE)")
     runs = _runs(args)
     names = _preset_names(args)
     seeds = args.seed or [DEFAULT_SEED]

@@ -11,6 +11,8 @@
 * :func:`polarity_filter`: keep only events of one polarity (reference [45]: "only positive or
   negative events are processed, never both").
 * :class:`EventFilter`: the chain the runner applies to every window (activity, then polarity).
+* :func:`add_background_activity`: the opposite, for robustness studies: a recording's chunks
+  with Poisson background activity added (``evaluate --add-noise-hz``).
 
 Events are ``EVENT_DTYPE`` arrays; every filter returns a new array of the events kept, in
 their input order. ``ActivityFilter`` wants non-decreasing timestamps (the windowing layer
@@ -21,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ActivityFilter", "polarity_filter", "EventFilter"]
+__all__ = ["ActivityFilter", "polarity_filter", "EventFilter", "add_background_activity"]
 
 _NEVER = np.iinfo(np.int64).min // 2
 
@@ -141,3 +143,49 @@ class EventFilter:
             out = polarity_filter(out, self.polarity)
         self.kept += int(out.shape[0])
         return out
+
+
+def add_background_activity(chunks, width: int, height: int, rate_hz: float, seed: int = 0):
+    """The ``chunks`` (EventChunk iterable, a recording's) with background activity added:
+    Poisson events at ``rate_hz`` per pixel, uniform over the frame and in time, random
+    polarity, seeded, over the span from the first event to the last. Each chunk gets the
+    noise of the time since the previous chunk's latest event up to its own, merged in time
+    order (a stable sort, so the chunk's own events keep their order among equal times); a
+    noise event's origin is that of the recording's event after it (or before it, at the
+    chunk's end), so a message about it points near its place in the file."""
+    from evcollide.host.readers.base import EventChunk
+    rate = float(rate_hz)
+    if not (np.isfinite(rate) and rate >= 0):
+        raise ValueError(f"rate_hz must be a finite number >= 0, not {rate_hz!r}")
+    rng = np.random.default_rng(seed)
+    per_us = rate * int(width) * int(height) * 1e-6
+    last = None
+    for ch in chunks:
+        ev = ch.events
+        if rate == 0 or ev.shape[0] == 0:
+            yield ch
+            continue
+        t = ev["t"].astype(np.int64)
+        hi = int(t.max())
+        lo = int(t.min()) if last is None else last
+        last = max(hi, lo)
+        span = hi - lo
+        n = int(rng.poisson(per_us * span)) if span > 0 else 0
+        if n == 0:
+            yield ch
+            continue
+        noise = np.zeros(n, dtype=ev.dtype)
+        noise["t"] = lo + 1 + rng.integers(0, span, n)
+        noise["x"] = rng.integers(0, int(width), n)
+        noise["y"] = rng.integers(0, int(height), n)
+        noise["p"] = rng.integers(0, 2, n)
+        merged = np.concatenate([ev, noise])
+        order = np.argsort(merged["t"], kind="stable")
+        real = order < ev.shape[0]
+        # the origin of the next real event in the merged order (the last real one at the end)
+        idx = np.where(real, order, -1)
+        nxt = np.minimum.accumulate(np.where(real, np.arange(order.size), order.size)[::-1])[::-1]
+        prev = np.maximum.accumulate(np.where(real, np.arange(order.size), -1))
+        src = np.where(nxt < order.size, nxt, prev)
+        origin = np.asarray(ch.origin)[np.where(real, idx, order[src])]
+        yield EventChunk(merged[order], origin)

@@ -62,6 +62,9 @@ CASES = {
     "time_or_count-open": dict(score="time_or_count", count_min=3, morphology="open"),
     "time-close_open": dict(score="time", morphology="close_open"),
     "time_and_count-none": dict(score="time_and_count", count_min=2, morphology="none"),
+    # the default profile's chain with the support filter first
+    "time-support1-close_open": dict(score="time", morphology="close_open", support=1),
+    "count-support3-none": dict(score="count", morphology="none", support=3),
 }
 
 
