@@ -41,7 +41,9 @@ def test_run_against_simulated_board(tmp_path):
     params = profile("default", window_us=2000, score="time_or_count", count_min=2)
     cam = Camera(W, H).with_intrinsics(14.0, 14.0, 7.5, 5.5)
     cfg = board_config(None, params, cam)
-    ev = synthetic_events(cfg, 3, 40, seed=7, blob=6)
+    # an 8 x 8 blob: after the default's support filter and 4x4 chain its cluster's extents
+    # exceed min_extent (a 6 x 6 one is exactly 5 and gives no detection)
+    ev = synthetic_events(cfg, 3, 40, seed=7, blob=8)
     words = sensor_words(cfg, ev)
     raw = tmp_path / "scene.raw"
     write_raw(raw, words, W, H)
