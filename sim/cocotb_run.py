@@ -186,21 +186,23 @@ def _warp(config: dict):
 #: ``recordings`` / ``scene`` options of davis240 are filled in by the pytest case.
 _SMALL = {"width": 16, "height": 12, "window_us": 2000}
 _BINNED = {"width": 32, "height": 24, "binning": 2, "window_us": 4000,
-           "morphology": "close_open", "time_bits": 9, "count_bits": 3}
+           "morphology": "close_open", "support": 1, "time_bits": 9, "count_bits": 3}
 _WARP = {"width": 31, "height": 23, "binning": 2, "window_us": 2000}
-_D240 = {"preset": "davis240"}
+_D240 = {"preset": "davis240", "morphology": "close_open", "support": 1}
 COCOTB_CASES = {
     # every stimulus, every pacing, on a 16 x 12 frame (one 4x4 opening)
     "top_16x12_open": (_top(_SMALL), "evcollide.sim.tb_pipeline",
                        {"config": _SMALL, "scene_windows": 8, "scene_pixels": False},
                        r"^(?!.*test_recordings).*$"),
-    # binned 2x2, the closing + opening chain, other widths (T = 9, C = 3: saturation at 7),
+    # binned 2x2, the default's chain (support filter, closing, opening), other widths (T = 9,
+    # C = 3: saturation at 7),
     # bank blocks of 64 and 128 cells in two lanes (block multiplexers)
     "top_32x24_bin2_close_open": (_top(_BINNED, small_blocks=True),
                                   "evcollide.sim.tb_pipeline",
                                   {"config": _BINNED, "scene_windows": 3},
                                   r"^(?!.*test_recordings).*$"),
-    # the davis240 preset at full frame: a synthetic scene and windows of real recordings
+    # the davis240 preset at full frame with the default's chain: a synthetic scene and
+    # windows of real recordings
     "top_davis240": (_top(_D240), "evcollide.sim.tb_pipeline",
                      {"config": _D240, "scene": "dynamic_3", "scene_windows": 2,
                       "recording_windows": 1},

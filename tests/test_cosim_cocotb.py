@@ -3,10 +3,11 @@
 backpressure in {none, cycle, random}, parametrised inside cocotb).
 
 Cases (``evcollide.sim.cocotb_run.COCOTB_CASES``): the top level on a 16 x 12 frame and on a
-binned 32 x 24 frame with the closing + opening chain (every test: random streams, bursts on
-one pixel, saturation, empty / out-of-frame windows, invalid rows, timestamp wrap, reset in
-the middle of a window, a synthetic scene), davis240 at full frame (a synthetic scene and the
-first window of every RPG recording in the shared data), and the WarpUnit block alone.
+binned 32 x 24 frame with the default's chain, support filter, closing and opening (every
+test: random streams, bursts on one pixel, saturation, empty / out-of-frame windows, invalid
+rows, timestamp wrap, reset in the middle of a window, a synthetic scene), davis240 at full
+frame with the same chain (a synthetic scene and the first window of every RPG recording in
+the shared data), and the WarpUnit block alone.
 """
 
 import pytest
