@@ -297,7 +297,7 @@ class PipelineConfig:
     :attr:`time_shift`); ``warp`` (:class:`WarpFormat`, None: designed for the
     frame); ``cx_fx``, ``cy_fx`` (principal point with ``warp.coord_frac`` fraction bits, None:
     the frame centre); ``score``, ``count_min``, ``morphology``, ``support`` (as in
-    AlgorithmParams; ``support`` > 0 puts a 3x3 support stage before the 4x4 stages);
+    AlgorithmParams; ``support`` > 0 puts the support stage before the 4x4 stages);
     ``status_bits`` (width of the status counters, which saturate); ``name`` (preset name);
     ``warp_origin_us`` (the warp's reference time, as an offset from the window start in
     ``[0, W - 1]``: 0 warps to the window start as published, ``W // 2`` to its centre; the
@@ -345,7 +345,7 @@ class PipelineConfig:
         if self.score not in SCORES:
             raise ValueError(f"score must be one of {', '.join(SCORES)}, not {self.score!r}")
         morphology_stages(self.morphology)
-        _set("support", _check_int("support", self.support, 0, 8))
+        _set("support", _check_int("support", self.support, 0, 4))
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
         W, T = self.window_us, self.time_bits
         if self.time_shift is None:

@@ -648,9 +648,9 @@ class Scanner:
 
 # ---------------------------------------------------------------------------------------------
 class Support3x3:
-    """The support filter: a bit stays set when at least ``k`` of its 8 neighbours are set
-    (rows r-1..r+1, columns c-1..c+1, outside the image counts as clear;
-    golden.morphology.support3x3). It runs before the 4x4 stages."""
+    """The support filter: a bit stays set when at least ``k`` of its four neighbours before
+    it in raster order (west, north-west, north, north-east) are set, outside the image
+    counting as clear (golden.morphology.support3x3). It runs before the 4x4 stages."""
 
     op = "support"
 

@@ -86,27 +86,30 @@ def dilate4x4(m: np.ndarray) -> np.ndarray:
 
 
 def support3x3(m: np.ndarray, k: int) -> np.ndarray:
-    """Support filter: ``out[r, c]`` is set iff ``m[r, c]`` is set and at least ``k`` of its
-    8 neighbours (rows ``r-1 .. r+1``, columns ``c-1 .. c+1``, outside the image counting as
-    clear) are set. ``k`` = 0 returns a copy. It runs before the 4x4 stages: an isolated
-    noise pixel has no set neighbour, a pixel of an object's outline has two, so ``k`` = 1
-    removes scattered background activity that the closing would otherwise merge into
-    blobs (docs/evaluation.md, "Background activity"). The oracle is ``cv2.filter2D`` with a
-    3x3 kernel of ones less its centre and ``BORDER_CONSTANT`` 0 (tests)."""
+    """Raster-causal support filter: ``out[r, c]`` is set iff ``m[r, c]`` is set and at least
+    ``k`` of its four neighbours that come *before* it in raster order are set: west ``(r,
+    c-1)``, north-west ``(r-1, c-1)``, north ``(r-1, c)`` and north-east ``(r-1, c+1)``
+    (outside the image counting as clear). ``k`` = 0 returns a copy.
+
+    It runs before the 4x4 stages. An isolated background-activity pixel has no set
+    neighbour and goes, so the closing cannot merge such pixels into blobs; a pixel of an
+    object's outline keeps the neighbour it follows along the outline, so outlines lose only
+    the first pixel (in raster order) of each piece. Why these four and not all eight: they
+    are what a raster stream has already delivered when the pixel arrives (the line buffer
+    holds the row above), so the stage adds one clock of latency and no row, where a
+    symmetric 3x3 test needs the row below and adds a row to the window's close-to-mask time
+    (docs/evaluation.md, "Background activity", measures both). The oracle is
+    ``cv2.filter2D`` with the kernel of those four and ``BORDER_CONSTANT`` 0 (tests)."""
     m = _check(m)
     k = int(k)
-    if not 0 <= k <= 8:
-        raise ValueError(f"support k must be in 0..8, not {k}")
+    if not 0 <= k <= 4:
+        raise ValueError(f"support k must be in 0..4, not {k}")
     if k == 0:
         return m.copy()
     h, w = m.shape
-    p = np.zeros((h + 2, w + 2), dtype=np.uint8)
-    p[1:h + 1, 1:w + 1] = m
-    n = np.zeros((h, w), dtype=np.uint8)
-    for dr in (0, 1, 2):
-        for dc in (0, 1, 2):
-            if (dr, dc) != (1, 1):
-                n += p[dr:dr + h, dc:dc + w]
+    p = np.zeros((h + 1, w + 2), dtype=np.uint8)
+    p[1:, 1:w + 1] = m
+    n = p[1:, 0:w] + p[:h, 0:w] + p[:h, 1:w + 1] + p[:h, 2:w + 2]
     return m & (n >= k)
 
 

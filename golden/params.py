@@ -46,9 +46,10 @@ class AlgorithmParams:
     - ``count_min``: the count test's minimum number of events in a pixel.
     - ``morphology``: ``open`` (erode, dilate), ``close_open`` (dilate, erode, erode, dilate),
       or ``none``; always with the 4x4 kernel and OpenCV's anchor and borders.
-    - ``support``: 0 (off) or k in 1..8: before the morphology a mask bit is kept only when at
-      least k of its 8 neighbours are set (:func:`golden.morphology.support3x3`), which removes
-      isolated background-activity pixels.
+    - ``support``: 0 (off) or k in 1..4: before the morphology a mask bit is kept only when at
+      least k of its four neighbours before it in raster order (west, north-west, north,
+      north-east) are set (:func:`golden.morphology.support3x3`), which removes isolated
+      background-activity pixels.
     - ``binning``: events are binned ``binning x binning`` before accumulation (1 = off).
     - ``eps``, ``min_samples``, ``min_extent``: DBSCAN and the box filter (extents > min_extent),
       in pixels of the full-resolution frame.
@@ -87,8 +88,8 @@ class AlgorithmParams:
         if self.binning not in (1, 2, 4, 8):
             raise ValueError(f"binning must be 1, 2, 4 or 8, not {self.binning!r}")
         if isinstance(self.support, bool) or int(self.support) != self.support \
-                or not 0 <= int(self.support) <= 8:
-            raise ValueError(f"support must be an integer in 0..8, not {self.support!r}")
+                or not 0 <= int(self.support) <= 4:
+            raise ValueError(f"support must be an integer in 0..4, not {self.support!r}")
         if int(self.count_min) < 1:
             raise ValueError(f"count_min must be >= 1, not {self.count_min!r}")
         if self.threshold_cap is not None and not -1.0 <= float(self.threshold_cap) <= 1.0:
@@ -131,9 +132,9 @@ PROFILES: dict[str, AlgorithmParams] = {
     # events warped to the window's centre (halves the longest warp; with RK4 for the 25 ms
     # span the warp stays exact to the pixel at 10 rad/s: docs/fixed-point.md, 'Warp
     # reference').
-    # The support filter (k = 1) first drops mask pixels with no set neighbour: isolated
-    # background activity, which the closing would merge into blobs (docs/evaluation.md,
-    # "Background activity": the noise it holds doubles, nothing else changes).
+    # The support filter (k = 1) first drops mask pixels with no set neighbour before them in
+    # raster order: isolated background activity, which the closing would merge into blobs
+    # (docs/evaluation.md, "Background activity": the noise the default holds doubles).
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="close_open", support=1, eps=20.0,
                                warp_reference="centre"),

@@ -252,34 +252,29 @@ class _Morph4x4(wiring.Component):
 
 
 class Support3x3(wiring.Component):
-    """Support filter: output ``(r, c)`` is input ``(r, c)`` and-ed with "at least ``k`` of its
-    8 neighbours are set" (rows ``r-1 .. r+1``, columns ``c-1 .. c+1``, outside the frame
-    counting as clear). Golden twin: :func:`evcollide.golden.morphology.support3x3`.
+    """Raster-causal support filter: output ``(r, c)`` is input ``(r, c)`` and-ed with "at least
+    ``k`` of ``(r, c-1)``, ``(r-1, c-1)``, ``(r-1, c)``, ``(r-1, c+1)`` are set" (outside the
+    frame counting as clear). Golden twin: :func:`evcollide.golden.morphology.support3x3`.
 
-    Parameters: ``width``, ``height`` (ints >= 2), ``k`` (1..8, fixed at elaboration). Members
+    Parameters: ``width``, ``height`` (ints >= 2), ``k`` (1..4, fixed at elaboration). Members
     and stream contract as :class:`Erode4x4` (whole frames, raster order, one bit a transfer).
 
-    Structure: a line buffer (``width`` words of 2 bits, LUT RAM: rows r-1 and r-2 of each
-    column) and a 3-column window of 3-bit column vectors. The block walks *items*: the
-    frame's inputs ``(r, c)``, then ``width + 1`` virtual items with a clear bit (row ``H``,
-    and ``(H + 1, 0)``) that flush the last row. Item ``(r, c)`` reads column ``c``'s two
-    rows above, writes its own bit below them, and emits output ``(r - 1, c - 1)`` (``c``
-    >= 1, ``r`` >= 1) or, at ``c`` = 0, the previous row's last column ``(r - 2, W - 1)`` (``r``
-    >= 2). So each item emits at most one output, the virtual items emit the last row, and
-    every frame's ``H x W`` outputs come out in raster order.
+    Structure: a line buffer of the row above (``width`` bits, LUT RAM, read asynchronously
+    one column ahead: input ``(r, c)`` reads ``(r-1, c+1)`` while it writes its own bit at
+    column ``c``, a column the read never needs again), the two bits of the row above read
+    before it (``(r-1, c)``, ``(r-1, c-1)``) and the input before it ``(r, c-1)`` in
+    registers. Every neighbour has arrived when the pixel does, so each input makes its
+    output at once: one clock of latency, no row, no flush.
 
-    Timing: one item a clock while the output side keeps up (the same output register and
-    skid register as the 4x4 stages: ``i_stream.ready`` never depends combinationally on
-    ``o_stream.ready``); output ``(r, c)`` one clock after input ``(r + 1, c + 1)``; the flush
-    holds the input for ``width + 1`` clocks after a frame's last input (the 4x4 stages flush
-    while the next frame streams; this stage runs once a window, so the bubble costs
-    ``width + 1`` clocks of the scan, not throughput); reset discards a partial frame.
+    Timing: one pixel a clock; ``i_stream.ready`` is a flip-flop (the output register and skid
+    register of the 4x4 stages); output ``(r, c)`` one clock after input ``(r, c)``;
+    backpressure freezes the block one clock later; reset discards a partial frame.
     """
 
     def __init__(self, width: int, height: int, k: int):
         self._width = check_int(self, "width", width, 2)
         self._height = check_int(self, "height", height, 2)
-        self._k = check_int(self, "k", k, 1, 8)
+        self._k = check_int(self, "k", k, 1, 4)
         super().__init__({
             "i_stream": In(stream.Signature(1)),
             "o_stream": Out(stream.Signature(1)),
@@ -302,86 +297,64 @@ class Support3x3(wiring.Component):
         W, H, K = self._width, self._height, self._k
         i, o = self.i_stream, self.o_stream
 
-        # lb[c] = (in(r-1, c), in(r-2, c)) in bits 0, 1 for the row r of the next item of
-        # column c; read asynchronously at the item's column (a register), written the same
-        # clock: a read sees the memory before this clock's write (hdl/bank.py).
-        m.submodules.lb = lb = Memory(shape=2, depth=W, init=[], attrs={"no_rw_check": 1})
+        # lb[x] = in(r-1, x) for x >= c, in(r, x) for x < c (written as the row goes).
+        m.submodules.lb = lb = Memory(shape=1, depth=W, init=[], attrs={"no_rw_check": 1})
         wr = lb.write_port()
         rd = lb.read_port(domain="comb")
 
-        # Position of the next item; rows H (and H + 1, column 0 only) are the flush.
-        r = Signal(range(H + 2))
+        # Position of the next input: column c, the column after it (0 after W - 1: the last
+        # input of a row reads lb[0] = in(r, 0), the north of the next row's first input),
+        # and flags kept with them; the row only as "row 0" and "last row".
         c = Signal(range(W))
-        # Flags kept with the counters: r == 0, r >= 1, r >= 2, c == 0, c == W - 1, virtual
-        # (r >= H), and the last item of the frame (r == H + 1).
-        r0 = Signal(init=1)
-        r_ge1 = Signal()
-        r_ge2 = Signal()
+        c_ahead = Signal(range(W), init=1)
         c0 = Signal(init=1)
         c_last = Signal()
-        virt = Signal()
-        last_item = Signal()
-        # The window: a = column c-2, b = column c-1; bits 0, 1, 2 = rows r-2, r-1, r.
-        a = Signal(3)
-        b = Signal(3)
+        row = Signal(range(H))
+        r0 = Signal(init=1)
+        r_last = Signal(init=H == 1)
+        # in(r-1, c) and in(r-1, c-1) (read one and two inputs ago), in(r, c-1).
+        n_c = Signal()
+        n_cm1 = Signal()
+        w_c = Signal()
 
         skid_valid = Signal()
         skid_val = Signal()
         out_ok = Signal()
-        m.d.comb += out_ok.eq(~skid_valid)
-
-        step = Signal()
+        take = Signal()
         m.d.comb += [
-            i.ready.eq(out_ok & ~virt),
-            step.eq(out_ok & (virt | i.valid)),
-            rd.addr.eq(c),
+            out_ok.eq(~skid_valid),
+            i.ready.eq(out_ok),
+            take.eq(i.valid & i.ready),
+            rd.addr.eq(c_ahead),
         ]
-        bit = Mux(virt, 0, i.payload)
-        top = Mux(r0, 0, rd.data[1])
-        mid = Mux(r0, 0, rd.data[0])
-        v = Cat(top, mid, bit)
-
-        def decide(centre, neighbours):
-            total = sum((n.as_unsigned() for n in neighbours), Const(0, 4))
-            return centre & (total >= K)
-
-        v_emit = Signal()
+        west = Mux(c0, 0, w_c)
+        north_west = Mux(r0 | c0, 0, n_cm1)
+        north = Mux(r0, 0, n_c)
+        north_east = Mux(r0 | c_last, 0, rd.data)
+        total = sum((b.as_unsigned() for b in (west, north_west, north, north_east)),
+                    Const(0, 3))
         v_val = Signal()
-        with m.If(step):
-            m.d.comb += [wr.addr.eq(c), wr.data.eq(Cat(bit, mid)), wr.en.eq(1)]
-            with m.If(c0):
-                # the previous row's last column: columns W-2, W-1 and a clear column W
-                m.d.comb += [
-                    v_emit.eq(r_ge2),
-                    v_val.eq(decide(b[1], [a[0], a[1], a[2], b[0], b[2]])),
-                ]
-                m.d.sync += [a.eq(0), b.eq(v)]
-            with m.Else():
-                m.d.comb += [
-                    v_emit.eq(r_ge1),
-                    v_val.eq(decide(b[1], [a[0], a[1], a[2], b[0], b[2], v[0], v[1], v[2]])),
-                ]
-                m.d.sync += [a.eq(b), b.eq(v)]
-            # the next item
-            with m.If(last_item):
-                m.d.sync += [r.eq(0), c.eq(0), r0.eq(1), r_ge1.eq(0), r_ge2.eq(0), c0.eq(1),
-                             c_last.eq(0), virt.eq(0), last_item.eq(0)]
-            with m.Elif(c_last):
-                m.d.sync += [r.eq(r + 1), c.eq(0), r0.eq(0), r_ge1.eq(1), r_ge2.eq(r >= 1),
-                             c0.eq(1), c_last.eq(0), virt.eq(r + 1 >= H),
-                             last_item.eq(r + 1 == H + 1)]
-            with m.Else():
-                m.d.sync += [c.eq(c + 1), c0.eq(0), c_last.eq(c + 1 == W - 1)]
+        m.d.comb += v_val.eq(i.payload & (total >= K))
+        with m.If(take):
+            m.d.comb += [wr.addr.eq(c), wr.data.eq(i.payload), wr.en.eq(1)]
+            m.d.sync += [
+                w_c.eq(i.payload), n_cm1.eq(n_c), n_c.eq(rd.data),
+                c.eq(c_ahead), c_ahead.eq(Mux(c_ahead == W - 1, 0, c_ahead + 1)),
+                c0.eq(c_last), c_last.eq(c_ahead == W - 1),
+            ]
+            with m.If(c_last):
+                m.d.sync += [row.eq(Mux(r_last, 0, row + 1)), r0.eq(r_last),
+                             r_last.eq(Mux(r_last, 0, row + 1) == H - 1)]
 
         # Output register and skid register, as in the 4x4 stages.
         with m.If(~o.valid | o.ready):
             with m.If(skid_valid):
                 m.d.sync += [o.valid.eq(1), o.payload.eq(skid_val), skid_valid.eq(0)]
-            with m.Elif(v_emit):
+            with m.Elif(take):
                 m.d.sync += [o.valid.eq(1), o.payload.eq(v_val)]
             with m.Else():
                 m.d.sync += o.valid.eq(0)
-        with m.Elif(v_emit):
+        with m.Elif(take):
             m.d.sync += [skid_valid.eq(1), skid_val.eq(v_val)]
         return m
 

@@ -93,7 +93,8 @@ def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--morphology", default=None, help=f"one of {', '.join(MORPHOLOGIES)}")
     g.add_argument("--support", type=int, default=None, metavar="K",
                    help="support filter before the morphology: keep a mask pixel only when K "
-                        "of its 8 neighbours are set (0: off; the default profile's 1)")
+                        "of its 4 neighbours before it in raster order (W, NW, N, NE) are set "
+                        "(0: off; the default profile's 1)")
     g.add_argument("--binning", type=int, default=None, help="1, 2, 4 or 8")
     g.add_argument("--warp", default="pinhole", help=f"one of {', '.join(WARPS)}")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
@@ -127,8 +128,8 @@ def _params(args):
     if args.count_min is not None and args.count_min < 1:
         raise InputError.option("--count-min", f"must be >= 1, not {args.count_min}")
     support = getattr(args, "support", None)
-    if support is not None and not 0 <= support <= 8:
-        raise InputError.option("--support", f"must be in 0..8, not {support}")
+    if support is not None and not 0 <= support <= 4:
+        raise InputError.option("--support", f"must be in 0..4, not {support}")
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
                      morphology=args.morphology, binning=args.binning, support=support)

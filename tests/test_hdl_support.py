@@ -1,5 +1,6 @@
-"""Support3x3 (the 3x3 support filter before the 4x4 stages) against its golden twin, bit for
-bit, several frames back to back, with idles and backpressure; the twin against OpenCV."""
+"""Support3x3 (the raster-causal support filter before the 4x4 stages) against its golden twin,
+bit for bit, several frames back to back, with idles and backpressure; the twin against
+OpenCV."""
 
 import numpy as np
 import pytest
@@ -40,28 +41,35 @@ def check_equal(frames, outs, k):
 
 def test_golden_twin_equals_opencv():
     cv2 = pytest.importorskip("cv2")
-    kernel = np.ones((3, 3), np.float32)
-    kernel[1, 1] = 0
+    # the four neighbours before a pixel in raster order: W, NW, N, NE (anchor at the centre)
+    kernel = np.array([[1, 1, 1], [1, 0, 0], [0, 0, 0]], np.float32)
     rng = np.random.default_rng(3)
     for shape in ((1, 1), (1, 7), (5, 1), (2, 2), (18, 24), (180, 240)):
         m = rng.random(shape) < 0.4
         n = cv2.filter2D(m.astype(np.uint8), cv2.CV_16S, kernel, borderType=cv2.BORDER_CONSTANT)
-        for k in range(9):
+        for k in range(5):
             assert np.array_equal(support3x3(m, k), m & (n >= k)), (shape, k)
-    # k = 0 is a copy; an isolated pixel dies at k = 1, a line's pixels keep two neighbours
+    # k = 0 is a copy; an isolated pixel goes at k = 1; a line keeps all but its first pixel
     line = np.zeros((5, 9), bool)
     line[2, 1:8] = True
     line[0, 0] = True
     assert np.array_equal(support3x3(line, 0), line)
     out = support3x3(line, 1)
-    assert not out[0, 0] and out[2, 1:8].all()
-    assert support3x3(line, 2)[2, 2:7].all() and not support3x3(line, 2)[2, 1]
+    assert not out[0, 0] and not out[2, 1] and out[2, 2:8].all(), out.astype(int)
+    # a vertical line likewise (its top pixel has no neighbour before it); a 2 x 2 block keeps
+    # three pixels at k = 1, one (the last) at k = 3
+    col = np.zeros((6, 3), bool)
+    col[1:5, 1] = True
+    assert support3x3(col, 1)[:, 1].tolist() == [False, False, True, True, True, False]
+    sq = np.zeros((4, 4), bool)
+    sq[1:3, 1:3] = True
+    assert int(support3x3(sq, 1).sum()) == 3 and np.argwhere(support3x3(sq, 3)).tolist() == [[2, 2]]
     with pytest.raises(ValueError):
-        support3x3(line, 9)
+        support3x3(line, 5)
 
 
 @pytest.mark.parametrize("width,height", [(2, 2), (3, 2), (2, 5), (5, 4), (16, 12)])
-@pytest.mark.parametrize("k", [1, 2, 4, 8])
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
 def test_random_frames_full_rate(width, height, k):
     rng = np.random.default_rng(width * 100 + height + k)
     frames = [rng.random((height, width)) < d for d in (0.5, 0.85, 0.15, 1.0, 0.0, 0.3)]
@@ -69,7 +77,7 @@ def test_random_frames_full_rate(width, height, k):
     check_equal(frames, outs, k)
 
 
-@pytest.mark.parametrize("k", [1, 3])
+@pytest.mark.parametrize("k", [1, 2, 4])
 def test_exhaustive_3x3_frames(k):
     # Every 3x3 binary frame, back to back: all border cases of the window.
     codes = np.arange(512)
@@ -91,32 +99,25 @@ def test_idles_and_backpressure(seed):
     check_equal(frames, outs, 1)
 
 
-def test_throughput_latency_and_flush():
+def test_throughput_and_latency():
     width, height = 16, 12
     rng = np.random.default_rng(5)
     frames = [rng.random((height, width)) < 0.5 for _ in range(3)]
     outs, cyc = run_frames(frames, width, height, 1)
     check_equal(frames, outs, 1)
     n = width * height
+    # back-to-back frames at one pixel a clock, each output one clock after its input (the
+    # first input transfers on clock 1): no row of latency, no flush
     gaps = np.diff(cyc)
-    # one output a clock within a frame; between frames the flush holds the input for
-    # width + 1 clocks: the next frame's first output (after its first width + 2 inputs)
-    # comes width + 2 clocks after the last output of the frame before
-    for f in range(3):
-        seg = gaps[f * n:(f + 1) * n - 1]
-        assert (seg == 1).all(), f"frame {f}: output gap {seg.max()} at {int(seg.argmax())}"
-    assert cyc[0] == width + 3, f"first output on cycle {cyc[0]}, not {width + 3}"
-    assert cyc[n] - cyc[n - 1] == width + 2, cyc[n] - cyc[n - 1]
-    assert cyc[-1] - cyc[0] == 3 * n - 1 + 2 * (width + 1)
-    # the last pixel of a frame leaves width + 2 clocks after the frame's last input
-    outs, cyc = run_frames(frames[:1], width, height, 1, gap=50)
-    assert cyc[n - 1] == n + width + 2, f"frame 0 ends on cycle {cyc[n - 1]}"
+    assert (gaps == 1).all(), f"output gap of {gaps.max()} at output {int(gaps.argmax())}"
+    assert cyc[0] == 2, f"first output on cycle {cyc[0]}, not 2"
+    assert cyc[-1] - cyc[0] == 3 * n - 1
 
 
 @pytest.mark.parametrize("args,exc,msg", [
     ((1, 4, 1), ValueError, r"Support3x3 width must be >= 2, not 1"),
     ((4, 4, 0), ValueError, r"Support3x3 k must be >= 1, not 0"),
-    ((4, 4, 9), ValueError, r"Support3x3 k must be <= 8, not 9"),
+    ((4, 4, 5), ValueError, r"Support3x3 k must be <= 4, not 5"),
     ((4, 2.0, 1), TypeError, r"Support3x3 height must be an int, not 2.0"),
 ])
 def test_rejects_bad_parameters(args, exc, msg):
