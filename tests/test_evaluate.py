@@ -95,6 +95,63 @@ def test_evaluate_recording(tmp_path):
     assert rec["found"] == 1.0 and rec["false_alarm_rate"] == 0.0, rec
     diss = doc["runs"][1]["recordings"][str(path)]
     assert diss["found"] == 0.0, "the dissertation profile finds nothing in this recording"
+    assert 0.0 <= rec["each_object_truth_mask"] <= 1.0, rec
+
+
+def test_evaluate_recording_with_added_noise(tmp_path, capsys):
+    # 1 Hz per pixel more than the recording's own: the support filter holds it (no false
+    # alarm), without it every window is a false alarm; the truth is the recording's own
+    path = shared_file("dvxplorer_aedat4", "sample.aedat4")
+    args = ("--recording", str(path), "--max-windows", "4", "--add-noise-hz", "1")
+    on = _run(tmp_path, *args)
+    off = _run(tmp_path, *args, "--support", "0")
+    r_on, r_off = on["recordings"][str(path)], off["recordings"][str(path)]
+    assert on["runs"][0]["params"]["support"] == 1 and off["runs"][0]["params"]["support"] == 0
+    assert r_on["objects"] == r_off["objects"], "the added noise must not change the truth"
+    assert r_on["false_alarm_rate"] == 0.0 and r_on["found"] == 1.0, r_on
+    assert r_off["false_alarm_rate"] == 1.0, r_off
+    assert any("1 Hz per pixel of background activity added" in n
+               for n in on["runs"][0]["notes"]), on["runs"][0]["notes"]
+    for bad, msg in ((["--add-noise-hz", "-1"], "--add-noise-hz: must be a rate >= 0 Hz"),
+                     ([], "--add-noise-hz: applies to --recording")):
+        argv = ["evaluate", "--preset", "static", "--duration", "0.05", "--quiet"]
+        argv += bad if bad else ["--add-noise-hz", "1"]
+        if bad:
+            argv += ["--recording", str(path)]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err, err
+    assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
+                 "--support", "5"]) == 2
+    assert "--support: must be in 0..4, not 5" in capsys.readouterr().err
+
+
+def test_add_background_activity_rate_order_and_origins():
+    from evcollide.golden.types import EVENT_DTYPE
+    from evcollide.host.filters import add_background_activity
+    from evcollide.host.readers.base import EventChunk
+    ev = np.zeros(4, EVENT_DTYPE)
+    ev["t"] = [0, 300_000, 300_000, 1_000_000]
+    ev["x"], ev["y"] = 3, 4
+    chunks = [EventChunk(ev[:2], np.array([10, 11])), EventChunk(ev[2:], np.array([12, 13]))]
+    out = list(add_background_activity(chunks, 20, 10, 5.0, seed=2))
+    e = np.concatenate([c.events for c in out])
+    o = np.concatenate([c.origin for c in out])
+    assert np.all(np.diff(e["t"]) >= 0), "merged in time order"
+    noise = ~((e["x"] == 3) & (e["y"] == 4) & np.isin(e["t"], ev["t"]))
+    # 5 Hz x 200 pixels x 1 s = 1000 events, Poisson
+    assert 900 < int(noise.sum()) < 1100, int(noise.sum())
+    assert e["x"].max() < 20 and e["y"].max() < 10 and set(np.unique(e["p"])) <= {0, 1}
+    # the recording's own events keep their origins, and a noise event takes the origin of the
+    # recording's event after it
+    assert o[~noise].tolist() == [10, 11, 12, 13]
+    first_chunk = len(out[0].events)
+    assert set(o[:first_chunk][noise[:first_chunk]].tolist()) <= {11}
+    assert set(o[first_chunk:][noise[first_chunk:]].tolist()) <= {12, 13}
+    same = list(add_background_activity(chunks, 20, 10, 0.0))
+    assert all(a is b for a, b in zip(same, chunks)), "rate 0 passes the chunks through"
+    with pytest.raises(ValueError):
+        list(add_background_activity(chunks, 20, 10, float("nan")))
 
 
 # ---- event truth ------------------------------------------------------------------------------
