@@ -46,14 +46,34 @@ from .checks import check_int, reject
 __all__ = ["Support3x3", "Erode4x4", "Dilate4x4", "MorphologyChain"]
 
 
-class _Morph4x4(wiring.Component):
-    """Common implementation; subclasses set ``_fill`` (the border value) and ``_op``."""
+def _skid_output(m: Module):
+    """The output side shared by the mask stages: returns ``(out_ok, finish)``. ``out_ok``
+    (``~skid_valid``, a flip-flop) says the stage may make an output this clock; call
+    ``finish(o, emit, val)`` once, with the stage's output stream, its "output made" condition
+    and its value: an output made while ``o`` holds an untaken one goes to the skid register;
+    when ``o`` is taken (or empty) it reloads from the skid register first, else from this
+    clock's output. So neither a stage's ``ready`` nor its state depends combinationally on
+    ``o.ready``, and a chain of stages has no combinational ready path."""
+    skid_valid = Signal()
+    skid_val = Signal()
+    out_ok = Signal()
+    m.d.comb += out_ok.eq(~skid_valid)
 
-    _fill: int
-    _name: str
-    #: Widths above this register the line buffer's read address and write (see elaborate):
-    #: all of them (the tests raise it to run the combinational form too).
-    REGISTERED_FROM = 1
+    def finish(o, emit, val):
+        with m.If(~o.valid | o.ready):
+            with m.If(skid_valid):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(skid_val), skid_valid.eq(0)]
+            with m.Elif(emit):
+                m.d.sync += [o.valid.eq(1), o.payload.eq(val)]
+            with m.Else():
+                m.d.sync += o.valid.eq(0)
+        with m.Elif(emit):
+            m.d.sync += [skid_valid.eq(1), skid_val.eq(val)]
+    return out_ok, finish
+
+
+class _MaskStage(wiring.Component):
+    """A stage of whole ``width x height`` mask frames, one bit a transfer (both >= 2)."""
 
     def __init__(self, width: int, height: int):
         self._width = check_int(self, "width", width, 2)
@@ -70,6 +90,16 @@ class _Morph4x4(wiring.Component):
     @property
     def height(self) -> int:
         return self._height
+
+
+class _Morph4x4(_MaskStage):
+    """Common implementation; subclasses set ``_fill`` (the border value) and ``_op``."""
+
+    _fill: int
+    _name: str
+    #: Widths above this register the line buffer's read address and write (see elaborate):
+    #: all of them (the tests raise it to run the combinational form too).
+    REGISTERED_FROM = 1
 
     @classmethod
     def _op(cls, *bits):
@@ -138,14 +168,10 @@ class _Morph4x4(wiring.Component):
         fc_last = Signal()
         fc_p1 = Signal(range(W), init=1)
 
-        # Output: the register ``o`` plus a skid register. The block advances while the skid
-        # register is empty (a flip-flop), so neither ``i_stream.ready`` nor the line buffer's
-        # read address depends combinationally on ``o_stream.ready``: a chain of stages has no
-        # combinational ready path from its end to its start.
-        skid_valid = Signal()
-        skid_val = Signal()
-        out_ok = Signal()
-        m.d.comb += out_ok.eq(~skid_valid)
+        # Output: the register ``o`` plus a skid register (_skid_output). The block advances
+        # while the skid register is empty, so neither ``i_stream.ready`` nor the line buffer's
+        # read address depends combinationally on ``o_stream.ready``.
+        out_ok, finish = _skid_output(m)
 
         # --- horizontal stage -----------------------------------------------------------
         in_last = r_last & c_last
@@ -235,23 +261,12 @@ class _Morph4x4(wiring.Component):
         else:
             m.d.comb += rd.addr.eq(Mux(fl, fc, hc))
 
-        # --- output register and skid register --------------------------------------------
-        # v_emit happens only while the skid register is empty. An output made while ``o``
-        # holds an untaken one goes to the skid register; when ``o`` is taken (or empty) it
-        # reloads from the skid register first, else from this clock's output.
-        with m.If(~o.valid | o.ready):
-            with m.If(skid_valid):
-                m.d.sync += [o.valid.eq(1), o.payload.eq(skid_val), skid_valid.eq(0)]
-            with m.Elif(v_emit):
-                m.d.sync += [o.valid.eq(1), o.payload.eq(v_val)]
-            with m.Else():
-                m.d.sync += o.valid.eq(0)
-        with m.Elif(v_emit):
-            m.d.sync += [skid_valid.eq(1), skid_val.eq(v_val)]
+        # --- output register and skid register (v_emit only while the skid one is empty) ---
+        finish(o, v_emit, v_val)
         return m
 
 
-class Support3x3(wiring.Component):
+class Support3x3(_MaskStage):
     """Raster-causal support filter: output ``(r, c)`` is input ``(r, c)`` and-ed with "at least
     ``k`` of ``(r, c-1)``, ``(r-1, c-1)``, ``(r-1, c)``, ``(r-1, c+1)`` are set" (outside the
     frame counting as clear). Golden twin: :func:`evcollide.golden.morphology.support3x3`.
@@ -272,21 +287,8 @@ class Support3x3(wiring.Component):
     """
 
     def __init__(self, width: int, height: int, k: int):
-        self._width = check_int(self, "width", width, 2)
-        self._height = check_int(self, "height", height, 2)
         self._k = check_int(self, "k", k, 1, 4)
-        super().__init__({
-            "i_stream": In(stream.Signature(1)),
-            "o_stream": Out(stream.Signature(1)),
-        })
-
-    @property
-    def width(self) -> int:
-        return self._width
-
-    @property
-    def height(self) -> int:
-        return self._height
+        super().__init__(width, height)
 
     @property
     def k(self) -> int:
@@ -317,12 +319,9 @@ class Support3x3(wiring.Component):
         n_cm1 = Signal()
         w_c = Signal()
 
-        skid_valid = Signal()
-        skid_val = Signal()
-        out_ok = Signal()
+        out_ok, finish = _skid_output(m)
         take = Signal()
         m.d.comb += [
-            out_ok.eq(~skid_valid),
             i.ready.eq(out_ok),
             take.eq(i.valid & i.ready),
             rd.addr.eq(c_ahead),
@@ -346,16 +345,7 @@ class Support3x3(wiring.Component):
                 m.d.sync += [row.eq(Mux(r_last, 0, row + 1)), r0.eq(r_last),
                              r_last.eq(Mux(r_last, 0, row + 1) == H - 1)]
 
-        # Output register and skid register, as in the 4x4 stages.
-        with m.If(~o.valid | o.ready):
-            with m.If(skid_valid):
-                m.d.sync += [o.valid.eq(1), o.payload.eq(skid_val), skid_valid.eq(0)]
-            with m.Elif(take):
-                m.d.sync += [o.valid.eq(1), o.payload.eq(v_val)]
-            with m.Else():
-                m.d.sync += o.valid.eq(0)
-        with m.Elif(take):
-            m.d.sync += [skid_valid.eq(1), skid_val.eq(v_val)]
+        finish(o, take, v_val)
         return m
 
 
