@@ -81,6 +81,12 @@ class MaskOutput(wiring.Component):
         out_ok = ~o.valid | o.ready
         with m.If(o.ready):
             m.d.sync += o.valid.eq(0)
+        # DROPPED's saturating sum, registered: the record stays at the FIFO's output from its
+        # HEADER to the last status word, and DROPPED is the fourth status word, so the register
+        # holds the current record's sum by then; the status FIFO's read data then reaches the
+        # word multiplexer without the carry chain (hd_bin4's and davis346's critical path).
+        dropped = Signal(lay.status_bits)
+        m.d.sync += dropped.eq(sat_add(info.out_of_frame, info.saturated))
 
         def emit(kind, value):
             m.d.sync += [o.valid.eq(1), o.payload.kind.eq(kind), o.payload.data.eq(value)]
@@ -112,7 +118,7 @@ class MaskOutput(wiring.Component):
                     "events_in": info.events_in,
                     "out_of_frame": info.out_of_frame,
                     "saturated": info.saturated,
-                    "dropped": sat_add(info.out_of_frame, info.saturated),
+                    "dropped": dropped,
                     "stored": info.n,
                     "time_total": info.s,
                     "mean_fx": info.mean_fx,
