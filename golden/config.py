@@ -409,7 +409,8 @@ class PipelineConfig:
     def from_params(cls, params: AlgorithmParams, camera, **fx) -> "PipelineConfig":
         """The configuration that runs ``params`` on ``camera`` (a :class:`Camera` or a
         ``(width, height)`` pair): window, binning, score, count_min and morphology from
-        ``params`` (and its support filter); the principal point from the camera's intrinsics (else the frame centre);
+        ``params`` (and its support filter); the principal point from the camera's intrinsics
+        (else the frame centre);
         the warp formats designed for the frame and the camera's focal lengths. ``fx``
         overrides fields (e.g. ``time_bits=12``) or the design knobs ``warp_order``,
         ``max_rate``, ``f_range``. The name is the matching preset's when the frame and binning
@@ -432,7 +433,8 @@ class PipelineConfig:
         kw = {"width": width, "height": height, "binning": params.binning,
               "window_us": int(params.window_us), "score": params.score,
               "count_min": int(params.count_min), "morphology": params.morphology,
-              "support": int(params.support), "warp_origin_us": int(params.warp_origin_us), "name": name}
+              "support": int(params.support), "warp_origin_us": int(params.warp_origin_us),
+              "name": name}
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)

@@ -599,12 +599,16 @@ def _pct(v: float) -> str:
     return f"{100.0 * v:6.2f}"
 
 
+def _missing(v) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
 def _pctn(v: float) -> str:
-    return "   n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else _pct(v)
+    return "   n/a" if _missing(v) else _pct(v)
 
 
 def _num(v: float, fmt: str = "5.2f") -> str:
-    return "  n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+    return "  n/a" if _missing(v) else format(v, fmt)
 
 
 def _preset_table(run: Run) -> str:

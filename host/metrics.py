@@ -68,8 +68,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["BoxT", "WindowScore", "Tally", "score_window", "split_truth", "as_box", "iou", "truth_mask",
-           "overlaps", "box_centre", "coverage"]
+__all__ = ["BoxT", "WindowScore", "Tally", "score_window", "split_truth", "as_box", "iou",
+           "overlaps", "box_centre", "coverage", "truth_mask"]
 
 #: (row_min, col_min, row_max, col_max), inclusive, full-resolution pixels.
 BoxT = tuple[int, int, int, int]

@@ -63,7 +63,8 @@ def test_golden_twin_equals_opencv():
     assert support3x3(col, 1)[:, 1].tolist() == [False, False, True, True, True, False]
     sq = np.zeros((4, 4), bool)
     sq[1:3, 1:3] = True
-    assert int(support3x3(sq, 1).sum()) == 3 and np.argwhere(support3x3(sq, 3)).tolist() == [[2, 2]]
+    assert int(support3x3(sq, 1).sum()) == 3
+    assert np.argwhere(support3x3(sq, 3)).tolist() == [[2, 2]]
     with pytest.raises(ValueError):
         support3x3(line, 5)
 
