@@ -252,6 +252,12 @@ def _motion_modes(args):
     if args.eps is not None:
         moving = moving.replace(eps=float(args.eps))
     moving = _profile_overrides(moving, getattr(args, "motion_set", None) or (), "--motion-set")
+    if getattr(args, "binning", None) not in (None, 1):
+        raise InputError.option("--binning", "must be 1 with --motion-profile (the prototype "
+                                f"runs unbinned), not {args.binning}")
+    if moving.binning != 1:
+        raise InputError.option("--motion-set", f"binning must be 1 in the rotating windows "
+                                f"(the prototype runs unbinned), not {moving.binning}")
     return MotionModes(moving, float(sw), int(rank),
                        two_sided=bool(getattr(args, "motion_two_sided", False)),
                        clip_view=bool(getattr(args, "motion_clip_view", False)),

@@ -34,7 +34,7 @@ import numpy as np
 
 from evcollide.host.metrics import BoxT
 
-__all__ = ["TruthParams", "window_truth", "recording_truth", "iter_recording_truth"]
+__all__ = ["TruthParams", "link_grow", "window_truth", "recording_truth", "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,17 @@ def _box_sum(img: np.ndarray, r: int) -> np.ndarray:
     return c[k:k + h, k:k + w] - c[0:h, k:k + w] - c[k:k + h, 0:w] + c[0:h, 0:w]
 
 
+def link_grow(mask: np.ndarray, s: int) -> np.ndarray:
+    """``mask`` dilated by the ``s`` x ``s`` square (scipy's origin: the centre, ``s // 2``
+    for an even ``s``), as a column then a row: the same set as the square, ``s / 2`` times
+    fewer operations (38 x 38 at 1280 x 720)."""
+    from scipy import ndimage
+    if s <= 1:
+        return mask.copy()
+    col = ndimage.binary_dilation(mask, structure=np.ones((s, 1), dtype=bool))
+    return ndimage.binary_dilation(col, structure=np.ones((1, s), dtype=bool))
+
+
 def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
     if events.shape[0] == 0:
         return np.zeros((height, width), dtype=np.int64)
@@ -84,8 +95,7 @@ def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], wi
     if not sup.any():
         return []
     s = params.link(width, height)
-    grown = ndimage.binary_dilation(sup, structure=np.ones((s, s), dtype=bool)) if s > 1 \
-        else sup
+    grown = link_grow(sup, s)
     labels, n = ndimage.label(grown, structure=np.ones((3, 3), dtype=bool))
     labels = np.where(sup, labels, 0)
     ev = np.bincount(labels.ravel(), weights=own.ravel(), minlength=n + 1)

@@ -185,6 +185,19 @@ def test_window_truth_two_objects_and_small_one():
     assert boxes[0][:2] == (10, 10) and boxes[1][:2] == (60, 100), boxes
 
 
+@pytest.mark.parametrize("s", [1, 2, 3, 4, 7, 19, 38])
+def test_link_grow_is_the_square_dilation(s):
+    from scipy import ndimage
+
+    from evcollide.host.realtruth import link_grow
+    rng = np.random.default_rng(s)
+    for _ in range(10):
+        h, w = (int(v) for v in rng.integers(3, 90, 2))
+        m = rng.random((h, w)) < rng.uniform(0.002, 0.1)
+        square = ndimage.binary_dilation(m, structure=np.ones((s, s), bool)) if s > 1 else m
+        assert np.array_equal(link_grow(m, s), square), (s, h, w)
+
+
 # ---- filters and adaptive window -----------------------------------------------------------
 
 def _brute_activity(ev, width, height, dt):
@@ -430,6 +443,17 @@ def test_motion_z_option(tmp_path, capsys, monkeypatch):
     assert main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet",
                  "--motion-profile", "rotating_open", "--motion-z", "-1"]) == 2
     assert "--motion-z: must be a number >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--binning", "2"], "option --binning: must be 1 with --motion-profile"),
+    (["--motion-set", "binning=2"], "option --motion-set: binning must be 1"),
+])
+def test_motion_modes_refuse_binning(extra, needle, capsys):
+    rc = main(["evaluate", "--preset", "dynamic_1", "--duration", "0.05", "--quiet",
+               "--motion-profile", "rotating_open", *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and err.count("\n") == 1, err
 
 
 def test_motion_slope_option(tmp_path, capsys, monkeypatch):

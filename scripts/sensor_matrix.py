@@ -1,0 +1,192 @@
+"""Static-camera recordings of sensors we do not have, in the files those cameras write.
+
+Issue 3 asks the default profile to find every moving object in >= 90 % of windows, with a
+detection away from every moving object in <= 5 %, on real static-camera recordings,
+including ones we do not hold. We hold one (the DVXplorer person). This script makes the
+others a user would bring, as far as a simulator can: per sensor (frame, focal length in
+pixels, file format), a few static-camera scenes at the scale that sensor sees them (a person
+walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, and the walker
+with 1 Hz per pixel of background activity), rendered by ``evcollide.host.synth`` and written
+with faery (AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact
+truth. Each file then goes through exactly what a user runs,
+``evcollide evaluate --recording FILE --profile default,dissertation``: the reader of its
+format, the event truth (``host/realtruth.py``) and the metrics. The scene's exact boxes are
+scored too (``exact``): they check the event truth at that sensor's scale.
+
+    python scripts/sensor_matrix.py [--sensor NAME ...] [--scene NAME ...] [--duration 1]
+        [--seed 7] [--out DIR] [--json OUT]
+
+docs/evaluation.md, "Sensors we do not have".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from evcollide.host.convert import format_event_lines
+from evcollide.host.synth import ObjectSpec, SceneConfig, SyntheticRecording
+
+
+@dataclass(frozen=True)
+class Sensor:
+    name: str
+    width: int
+    height: int
+    focal_px: float      # a common lens for that sensor
+    suffix: str          # file type faery writes (.aedat4, .raw) or .txt
+    version: str | None  # EVT version of a .raw file
+    hot_pixels: int
+
+
+#: Sensors and lenses a user is likely to bring (focal lengths: DAVIS240/346 with 4.5 mm,
+#: 18.5 / 18.5 um pixels; DVXplorer 640 x 480 with 4.5 mm, 9 um; Prophesee Gen3 (VGA,
+#: 15 um) with 8 mm; Gen4 / IMX636 (1280 x 720, 4.86 um) with 4 mm).
+SENSORS = {
+    "davis240": Sensor("davis240", 240, 180, 243.0, ".txt", None, 3),
+    "davis346": Sensor("davis346", 346, 260, 243.0, ".aedat4", None, 6),
+    "dvxplorer": Sensor("dvxplorer", 640, 480, 500.0, ".aedat4", None, 20),
+    "gen3": Sensor("gen3", 640, 480, 533.0, ".raw", "evt2", 20),
+    "gen4": Sensor("gen4", 1280, 720, 823.0, ".raw", "evt3", 60),
+}
+
+
+def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
+    w, h = f * 0.5 / depth_m, f * 1.7 / depth_m
+    h = min(h, 0.9 * sensor.height)
+    return ObjectSpec("rect", (w, h), (x_frac * sensor.width, y_frac * sensor.height),
+                      (direction * f * speed_mps / depth_m, 0.0), log_intensity=li,
+                      texture_contrast=0.5, depth_m=depth_m)
+
+
+def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]:
+    """The scene's objects at sensor ``s``'s scale, and its noise rate per pixel (Hz)."""
+    f = s.focal_px
+    if scene in ("walk", "walk_noisy"):
+        objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s),)
+    elif scene == "slow":
+        objs = (_person(f, 6.0, 0.5, 0.35, 0.5, 1.0, s, li=-0.8),)
+    elif scene == "ball":
+        d = f * 0.22 / 3.0
+        objs = (ObjectSpec("disc", (d, d), (0.2 * s.width, 0.3 * s.height),
+                           (f * 6.0 / 3.0 * 0.8, f * 6.0 / 3.0 * 0.6), log_intensity=1.1,
+                           texture_contrast=0.5, bounce="frame", depth_m=3.0),)
+    elif scene == "two":
+        objs = (_person(f, 3.5, 1.2, 0.15, 0.5, 1.0, s),
+                _person(f, 7.0, 1.0, 0.85, 0.55, -1.0, s, li=-0.9))
+    else:
+        raise ValueError(scene)
+    return objs, (1.0 if scene == "walk_noisy" else 0.1)
+
+
+SCENES = ("walk", "slow", "ball", "two", "walk_noisy")
+
+
+def make(sensor: Sensor, scene: str, seed: int, duration_s: float) -> SyntheticRecording:
+    objs, noise = scene_objects(scene, sensor)
+    fast = max(math.hypot(*o.velocity_pxps) for o in objs)
+    cfg = SceneConfig(name=f"{sensor.name}_{scene}", seed=seed, duration_s=duration_s,
+                      width=sensor.width, height=sensor.height, fx=sensor.focal_px,
+                      fy=sensor.focal_px, objects=objs, noise_rate_hz=noise,
+                      hot_pixels=sensor.hot_pixels,
+                      # one rendered frame per 0.5 px of the fastest object, at most 4 kHz
+                      max_step_px=max(0.5, fast / 4000.0))
+    return SyntheticRecording(cfg)
+
+
+def write(rec: SyntheticRecording, sensor: Sensor, path: Path) -> int:
+    ev = rec.events()
+    if sensor.suffix == ".txt":
+        path.write_bytes(format_event_lines(ev))
+        return len(ev)
+    import faery
+    arr = np.zeros(len(ev), dtype=faery.EVENTS_DTYPE)
+    arr["t"], arr["x"], arr["y"], arr["on"] = ev["t"], ev["x"], ev["y"], ev["p"] > 0
+    stream = faery.events_stream_from_array(arr, dimensions=(sensor.width, sensor.height))
+    kw = {"version": sensor.version} if sensor.version else {}
+    stream.to_file(str(path), **kw)
+    return len(ev)
+
+
+def evaluate(path: Path, sensor: Sensor, out_json: Path) -> dict:
+    from evcollide.host.cli import main
+    argv = ["evaluate", "--recording", str(path), "--profile", "default,dissertation",
+            "--quiet", "--json", str(out_json)]
+    if sensor.suffix == ".txt":
+        argv += ["--format", "dissertation", "--frame", f"{sensor.width}x{sensor.height}"]
+    rc = main(argv)
+    if rc != 0:
+        raise SystemExit(f"{path}: evaluate returned {rc}")
+    return json.loads(out_json.read_text())
+
+
+def event_truth_check(rec: SyntheticRecording, window_us: int) -> dict:
+    """The event truth (what ``evaluate --recording`` scores against) scored as if it were a
+    detector against the scene's exact boxes: detection area and recall near 1 mean the event
+    truth marks every moving object and nothing else at this sensor's scale."""
+    from evcollide.host.metrics import Tally, score_window, split_truth
+    from evcollide.host.realtruth import recording_truth
+    exact = rec.ground_truth(window_us)
+    ours = recording_truth(rec, window_us, rec.width, rec.height)
+    t = Tally()
+    for k, boxes in enumerate(ours):
+        req, ign = split_truth(exact[k] if k < len(exact) else [])
+        t.add(score_window(req, boxes, ign), k)
+    s = t.summary()
+    return {k: s[k] for k in ("windows", "detection_area", "each_object", "precision",
+                              "recall")}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sensor", action="append", choices=list(SENSORS))
+    ap.add_argument("--scene", action="append", choices=list(SCENES))
+    ap.add_argument("--duration", type=float, default=1.0)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--out", type=Path, default=Path("build/sensor_matrix"))
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for sname in a.sensor or list(SENSORS):
+        s = SENSORS[sname]
+        for scene in a.scene or list(SCENES):
+            t0 = time.perf_counter()
+            rec = make(s, scene, a.seed, a.duration)
+            path = a.out / f"{s.name}_{scene}{s.suffix}"
+            n = write(rec, s, path)
+            t1 = time.perf_counter()
+            doc = evaluate(path, s, a.out / f"{s.name}_{scene}.json")
+            t2 = time.perf_counter()
+            row = {"sensor": s.name, "scene": scene, "file": str(path), "events": n,
+                   "render_s": round(t1 - t0, 1), "evaluate_s": round(t2 - t1, 1)}
+            for run in doc["runs"]:
+                r = run["recordings"][str(path)]
+                row[run["profile"]] = {k: r[k] for k in ("windows", "windows_with_objects", "found",
+                                                         "false_alarm_rate", "precision",
+                                                         "recall")}
+            w_us = int(doc["runs"][0]["params"]["window_us"])
+            row["event_truth_vs_exact"] = event_truth_check(rec, w_us)
+            rows.append(row)
+            d, p = row["default"], row["dissertation"]
+            print(f"{s.name:9s} {scene:10s} {n:9d} ev  default: {d['windows']:3d} w, found "
+                  f"{100 * d['found']:6.1f} %, FA {100 * d['false_alarm_rate']:5.1f} %   "
+                  f"dissertation: found {100 * p['found']:6.1f} %, FA "
+                  f"{100 * p['false_alarm_rate']:5.1f} %   event truth: area "
+                  f"{100 * row['event_truth_vs_exact']['detection_area']:5.1f} %   "
+                  f"({row['render_s']} + "
+                  f"{row['evaluate_s']} s)", flush=True)
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
