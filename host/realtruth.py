@@ -7,15 +7,25 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
 1. **Context**: the events of windows k-1, k and k+1 (a window at the start or end of the
    recording has only the neighbours it has). ``C(x)`` = context events at pixel x.
 2. **Support** (noise and hot pixels out): a pixel is *supported* iff the context holds at
-   least ``support_min`` (3) events in the other pixels of its ``(2 r + 1)^2`` square,
-   ``r = support_radius`` (2), i.e. ``box(C)(x) - C(x) >= support_min`` (the pixel itself never
-   counts, so a hot pixel alone is never supported). An event of window k is supported iff its
-   pixel is.
+   least ``m_ctx`` events in the other pixels of its ``(2 r + 1)^2`` square,
+   ``r = support_radius`` (2), i.e. ``box(C)(x) - C(x) >= m_ctx`` (the pixel itself never
+   counts, so a hot pixel alone is never supported). It is a *core* pixel iff window k alone
+   also holds at least ``m_own`` events there. An event of window k is supported iff its
+   pixel is. The two minimums follow the recording's noise (``noise_adaptive``, default):
+   ``lambda`` = the 25th percentile over 16 x 16 blocks of the context's events per pixel
+   (moving objects and hot pixels fill few blocks); ``m_ctx`` = the smallest ``m >=
+   support_min`` (3) and ``m_own`` the smallest ``m >= own_min`` (1) that a Poisson count of
+   the noise alone (mean ``(n - 1) lambda`` over the context, ``(n - 1) lambda / windows`` in
+   window k, ``n`` pixels in the square) reaches with probability at most ``noise_tail``
+   (1e-3). Without noise they are 3 and 1; at 1 Hz per pixel over 50 ms windows 12 and 7.
+   The core test keeps the noise that a fast object's trail supports (its events of window
+   k-1 or k+1) out of the box.
 3. **Objects**: supported pixels holding events of window k are linked when their Chebyshev
    distance is at most ``link_px`` (default ``max(3, round(0.03 * max(width, height)))``:
    7 px at 240 x 180, 10 px at 320 x 240, 19 px at 640 x 480); every linked group with at least
-   ``min_events`` (20) supported events of window k and both extents ``> min_extent`` (5) is one
-   moving object, its box the bounding box of those events' pixels.
+   ``min_events`` (20) supported events of window k is one moving object, its box the
+   bounding box of its *core* pixels (those that also pass window k's own test), kept when
+   both extents are ``> min_extent`` (5).
 
 Every box is "moving" (the camera is static). This is a truth for *static-camera* recordings
 only: with a moving camera every edge of the scene fires and becomes an "object".
@@ -34,13 +44,16 @@ import numpy as np
 
 from evcollide.host.metrics import BoxT
 
-__all__ = ["TruthParams", "link_grow", "window_truth", "recording_truth", "iter_recording_truth"]
+__all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums", "window_truth", "recording_truth", "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
 class TruthParams:
     support_radius: int = 2
     support_min: int = 3
+    own_min: int = 1
+    noise_adaptive: bool = True
+    noise_tail: float = 1e-3
     link_px: int | None = None
     min_events: int = 20
     min_extent: int = 5
@@ -72,6 +85,38 @@ def link_grow(mask: np.ndarray, s: int) -> np.ndarray:
     return ndimage.binary_dilation(col, structure=np.ones((1, s), dtype=bool))
 
 
+def noise_level(ctx: np.ndarray, block: int = 16) -> float:
+    """Noise events per pixel of a count image: the 25th percentile over ``block`` x ``block``
+    blocks (the frame's remainder left out) of the block's events per pixel."""
+    h, w = ctx.shape
+    hb, wb = h // block, w // block
+    if hb == 0 or wb == 0:
+        return float(ctx.mean()) if ctx.size else 0.0
+    sums = ctx[:hb * block, :wb * block].reshape(hb, block, wb, block).sum(axis=(1, 3))
+    return float(np.percentile(sums, 25)) / (block * block)
+
+
+def poisson_minimum(mean: float, tail: float, floor: int) -> int:
+    """The smallest ``m >= floor`` with ``P(Poisson(mean) >= m) <= tail``."""
+    if mean <= 0:
+        return int(floor)
+    from scipy.stats import poisson
+    return max(int(floor), int(poisson.isf(tail, mean)) + 1)
+
+
+def support_minimums(ctx: np.ndarray, windows: int, params: "TruthParams"
+                     ) -> tuple[int, int]:
+    """``(m_ctx, m_own)`` of the support test (module docstring, step 2) for the context
+    count image ``ctx`` over ``windows`` windows."""
+    if not params.noise_adaptive:
+        return int(params.support_min), int(params.own_min)
+    n_other = (2 * params.support_radius + 1) ** 2 - 1
+    lam = noise_level(ctx)
+    return (poisson_minimum(n_other * lam, params.noise_tail, params.support_min),
+            poisson_minimum(n_other * lam / max(1, windows), params.noise_tail,
+                            params.own_min))
+
+
 def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
     if events.shape[0] == 0:
         return np.zeros((height, width), dtype=np.int64)
@@ -90,17 +135,20 @@ def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], wi
     ctx = own.copy()
     for e in context_events:
         ctx += _counts(e, width, height)
-    support = (_box_sum(ctx, params.support_radius) - ctx) >= params.support_min
-    sup = (own > 0) & support
+    m_ctx, m_own = support_minimums(ctx, 1 + len(context_events), params)
+    r = params.support_radius
+    sup = (own > 0) & ((_box_sum(ctx, r) - ctx) >= m_ctx)
+    # pixels that also have window k's own support: they alone set the boxes
+    core = sup & ((_box_sum(own, r) - own) >= m_own) if m_own > 0 else sup
     if not sup.any():
         return []
     s = params.link(width, height)
     grown = link_grow(sup, s)
     labels, n = ndimage.label(grown, structure=np.ones((3, 3), dtype=bool))
-    labels = np.where(sup, labels, 0)
-    ev = np.bincount(labels.ravel(), weights=own.ravel(), minlength=n + 1)
+    ev = np.bincount(np.where(sup, labels, 0).ravel(), weights=own.ravel(), minlength=n + 1)
+    labels = np.where(core, labels, 0)
     boxes = []
-    for lab, sl in enumerate(ndimage.find_objects(labels), start=1):
+    for lab, sl in enumerate(ndimage.find_objects(labels, max_label=n), start=1):
         if sl is None or ev[lab] < params.min_events:
             continue
         r0, r1 = sl[0].start, sl[0].stop - 1

@@ -4,9 +4,10 @@ Issue 3 asks the default profile to find every moving object in >= 90 % of windo
 detection away from every moving object in <= 5 %, on real static-camera recordings,
 including ones we do not hold. We hold one (the DVXplorer person). This script makes the
 others a user would bring, as far as a simulator can: per sensor (frame, focal length in
-pixels, file format), a few static-camera scenes at the scale that sensor sees them (a person
-walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, and the walker
-with 1 Hz per pixel of background activity), rendered by ``evcollide.host.synth`` and written
+pixels, file format), static-camera scenes at the scale that sensor sees them (a person
+walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, the walker with
+1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, and a faint
+one: clothes of low contrast against the background), rendered by ``evcollide.host.synth`` and written
 with faery (AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact
 truth. Each file then goes through exactly what a user runs,
 ``evcollide evaluate --recording FILE --profile default,dissertation``: the reader of its
@@ -59,6 +60,7 @@ SENSORS = {
 
 
 def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
+    """A person (0.5 x 1.7 m, textured clothes) at ``depth_m`` walking sideways."""
     w, h = f * 0.5 / depth_m, f * 1.7 / depth_m
     h = min(h, 0.9 * sensor.height)
     return ObjectSpec("rect", (w, h), (x_frac * sensor.width, y_frac * sensor.height),
@@ -69,8 +71,12 @@ def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
 def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]:
     """The scene's objects at sensor ``s``'s scale, and its noise rate per pixel (Hz)."""
     f = s.focal_px
-    if scene in ("walk", "walk_noisy"):
+    if scene in ("walk", "walk_noisy", "walk_2hz"):
         objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s),)
+    elif scene == "far":
+        objs = (_person(f, 12.0, 1.0, 0.3, 0.5, 1.0, s),)
+    elif scene == "faint":
+        objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s, li=0.35),)
     elif scene == "slow":
         objs = (_person(f, 6.0, 0.5, 0.35, 0.5, 1.0, s, li=-0.8),)
     elif scene == "ball":
@@ -83,10 +89,11 @@ def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]
                 _person(f, 7.0, 1.0, 0.85, 0.55, -1.0, s, li=-0.9))
     else:
         raise ValueError(scene)
-    return objs, (1.0 if scene == "walk_noisy" else 0.1)
+    noise = {"walk_noisy": 1.0, "walk_2hz": 2.0}.get(scene, 0.1)
+    return objs, noise
 
 
-SCENES = ("walk", "slow", "ball", "two", "walk_noisy")
+SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz")
 
 
 def make(sensor: Sensor, scene: str, seed: int, duration_s: float) -> SyntheticRecording:

@@ -185,6 +185,53 @@ def test_window_truth_two_objects_and_small_one():
     assert boxes[0][:2] == (10, 10) and boxes[1][:2] == (60, 100), boxes
 
 
+def _noise(rng, rate_hz, t0, t1, width, height):
+    n = int(rng.poisson(rate_hz * (t1 - t0) * 1e-6 * width * height))
+    return make_events(np.sort(rng.integers(t0, t1, n)), rng.integers(0, width, n),
+                       rng.integers(0, height, n), 0)
+
+
+def test_window_truth_follows_the_noise_rate():
+    # 1 Hz per pixel over three 50 ms windows: fixed minimums call noise clumps objects, the
+    # noise-adaptive ones keep only the blob
+    from evcollide.host.realtruth import TruthParams, noise_level, support_minimums
+    rng = np.random.default_rng(21)
+    w, h = 160, 120
+    wins = [_noise(rng, 1.0, k * 50_000, (k + 1) * 50_000, w, h) for k in range(3)]
+    wins[1] = np.concatenate([wins[1], _blob(rng, 40, 60, 20, 30, 400, 50_000, 100_000)])
+    boxes = window_truth(wins[1], [wins[0], wins[2]], w, h)
+    assert len(boxes) == 1, boxes
+    r0, c0, r1, c1 = boxes[0]
+    # (noise right beside the object joins it: 2 px of slack)
+    assert 38 <= r0 <= 43 and 57 <= r1 <= 62 and 58 <= c0 <= 63 and 86 <= c1 <= 91, boxes
+    fixed = window_truth(wins[1], [wins[0], wins[2]], w, h,
+                         TruthParams(noise_adaptive=False, own_min=0))
+    assert len(fixed) > 1, f"the fixed support should fail here: {fixed}"
+    ctx = sum(np.bincount(e["y"].astype(int) * w + e["x"], minlength=w * h) for e in wins)
+    lam = noise_level(ctx.reshape(h, w))
+    assert 0.1 <= lam <= 0.2, f"3 x 50 ms at 1 Hz is 0.15 events a pixel, estimated {lam}"
+    m_ctx, m_own = support_minimums(ctx.reshape(h, w), 3, TruthParams())
+    assert m_ctx > 3 and m_own > 1, (m_ctx, m_own)
+    assert support_minimums(np.zeros((h, w), np.int64), 3, TruthParams()) == (3, 1)
+
+
+def test_window_truth_leaves_out_a_fast_objects_trail():
+    # the object covers columns 20-49 in window k-1 and 50-79 in window k; noise where it
+    # was is supported by its old events, but has no support of window k's own: the box of
+    # window k starts at column 50, not at the noise
+    from evcollide.host.realtruth import TruthParams
+    rng = np.random.default_rng(22)
+    prev = _blob(rng, 40, 20, 20, 30, 600, 0, 50_000)
+    cur = _blob(rng, 40, 50, 20, 30, 600, 50_000, 100_000)
+    # single events 3 px apart (no two within each other's 5 x 5), linked to the object
+    trail = make_events(np.arange(50_000, 50_005), np.arange(35, 50, 3), np.full(5, 45), 0)
+    boxes = window_truth(np.concatenate([cur, trail]), [prev], 160, 120)
+    assert len(boxes) == 1 and boxes[0][1] >= 50, boxes
+    old = window_truth(np.concatenate([cur, trail]), [prev], 160, 120,
+                       TruthParams(noise_adaptive=False, own_min=0))
+    assert old[0][1] < 50, f"without the own-window test the trail joins the box: {old}"
+
+
 @pytest.mark.parametrize("s", [1, 2, 3, 4, 7, 19, 38])
 def test_link_grow_is_the_square_dilation(s):
     from scipy import ndimage
