@@ -42,6 +42,9 @@ ALL_WARPS = ("pinhole", "seed", "none")
 #: Sweeps of ``--plot``: peak rotation rates (deg/s) and noise rates (Hz per pixel).
 ROTATION_SWEEP_DPS = (0.0, 1.0, 2.0, 5.0, 10.0, 30.0, 100.0, 300.0)
 NOISE_SWEEP_HZ = (0.0, 0.1, 0.3, 0.5, 1.0, 3.0, 10.0, 30.0)
+#: Recordings whose event-truth noise estimate exceeds this (Hz per pixel) get a note on
+#: the support filter (docs/evaluation.md, "Sensors we do not have").
+NOISE_NOTE_HZ = 1.2
 
 
 # ----------------------------------------------------------------------------- options
@@ -571,12 +574,19 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 if adaptive is not None:
                     from evcollide.host.adaptive import iter_adaptive_windows
                     wins = iter_adaptive_windows(wins, adaptive)
-                out = []
-                for boxes in iter_recording_truth(wins, cam.width, cam.height):
+                out, levels = [], []
+                for boxes in iter_recording_truth(wins, cam.width, cam.height, noise=levels):
                     out.append(boxes)
                     if args.max_windows is not None and len(out) > args.max_windows:
                         break
                 truths[key] = out
+                noise_hz = float(np.median(levels)) / (step * 1e-6) if levels else 0.0
+                if noise_hz > NOISE_NOTE_HZ and params.support < 2:
+                    note = (f"{Path(path).name}: background activity about {noise_hz:.1f} Hz "
+                            f"per pixel (the event truth's estimate); the support filter "
+                            f"k = {params.support} holds about 1 Hz: --support 2 holds 2-3 Hz")
+                    if note not in r.notes:
+                        r.notes.append(note)
             truth = truths[key]
             bar = _bar(None, show_bar, Path(path).name)
             run_w = Run(r.profile, params, warp)

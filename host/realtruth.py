@@ -125,17 +125,22 @@ def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], width: int,
-                 height: int, params: TruthParams = TruthParams()) -> list[BoxT]:
+                 height: int, params: TruthParams = TruthParams(),
+                 info: dict | None = None) -> list[BoxT]:
     """The moving-object boxes of one window: ``window_events`` are its events,
     ``context_events`` the events of the neighbouring windows (not including the window's own).
     Boxes are (row_min, col_min, row_max, col_max), inclusive, in raster order of their first
-    pixel."""
+    pixel. ``info``, when given, receives ``noise`` (the noise level per pixel and window,
+    ``lambda / windows``), ``m_ctx`` and ``m_own``."""
     from scipy import ndimage
     own = _counts(window_events, width, height)
     ctx = own.copy()
     for e in context_events:
         ctx += _counts(e, width, height)
     m_ctx, m_own = support_minimums(ctx, 1 + len(context_events), params)
+    if info is not None:
+        info.update(noise=noise_level(ctx) / (1 + len(context_events)), m_ctx=m_ctx,
+                    m_own=m_own)
     r = params.support_radius
     sup = (own > 0) & ((_box_sum(ctx, r) - ctx) >= m_ctx)
     # pixels that also have window k's own support: they alone set the boxes
@@ -159,20 +164,29 @@ def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], wi
 
 
 def iter_recording_truth(windows, width: int, height: int,
-                         params: TruthParams = TruthParams()) -> Iterator[list[BoxT]]:
+                         params: TruthParams = TruthParams(),
+                         noise: list | None = None) -> Iterator[list[BoxT]]:
     """Truth boxes per window of an iterator of windows (objects with ``.events``, in order,
-    consecutive), one list per window; holds three windows of events at a time."""
+    consecutive), one list per window; holds three windows of events at a time. ``noise``,
+    when given, receives each window's noise level (events per pixel and window)."""
     buf: deque = deque()
     it = iter(windows)
     prev = None
+    info: dict | None = {} if noise is not None else None
+
+    def one(events, context):
+        boxes = window_truth(events, context, width, height, params, info)
+        if noise is not None:
+            noise.append(info["noise"])
+        return boxes
+
     for win in it:
         buf.append(win.events)
         if len(buf) == 2:
-            yield window_truth(buf[0], [buf[1]] if prev is None else [prev, buf[1]], width,
-                               height, params)
+            yield one(buf[0], [buf[1]] if prev is None else [prev, buf[1]])
             prev = buf.popleft()
     if buf:
-        yield window_truth(buf[0], [] if prev is None else [prev], width, height, params)
+        yield one(buf[0], [] if prev is None else [prev])
 
 
 def recording_truth(rec, window_us: int, width: int, height: int,

@@ -567,3 +567,22 @@ def test_position_at_end_figures_beside_the_union_ones(tmp_path, capsys):
     p = doc["presets"]["dynamic_object_1"]
     assert e["tp"] + e["fn"] == p["tp"] + p["fn"] == p["objects"], (e, p)
     assert "P at end" in capsys.readouterr().out
+
+
+def test_noisy_recording_gets_the_support_note(tmp_path):
+    # a still scene at 2.5 Hz per pixel, written as a recording: evaluate estimates the noise
+    # from the event truth's blocks and points at --support 2; the presets' 0.1 Hz gets no note
+    from evcollide.host.convert import format_event_lines
+    from evcollide.host.scenarios import make_scene
+    notes = {}
+    for rate in (0.1, 2.5):
+        path = tmp_path / f"noise_{rate}.txt"
+        path.write_bytes(format_event_lines(make_scene("static", noise_hz=rate, seed=4,
+                                                       duration_s=0.3).events()))
+        doc = _run(tmp_path, "--recording", str(path), "--format", "dissertation", "--frame",
+                   "240x180")
+        notes[rate] = [n for n in doc["runs"][0]["notes"] if "background activity" in n]
+    assert notes[0.1] == [], notes
+    assert len(notes[2.5]) == 1 and "--support 2" in notes[2.5][0], notes
+    est = float(notes[2.5][0].split("about ")[1].split(" Hz")[0])
+    assert 2.0 <= est <= 2.8, notes

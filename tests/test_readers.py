@@ -374,6 +374,32 @@ def raw_file(tmp_path, name, header: bytes, words: np.ndarray):
     return p
 
 
+@pytest.mark.parametrize("suffix, version, size", [(".aedat4", None, (346, 260)),
+                                                   (".raw", "evt2", (640, 480)),
+                                                   (".raw", "evt3", (1280, 720))])
+def test_faery_written_files_read_back(tmp_path, suffix, version, size):
+    # what a user gets from `faery ... output file x.raw`: the time origin moved to 0 and the
+    # original first timestamp in a `% t0` header line (EVT); AEDAT4 keeps the times
+    faery = pytest.importorskip("faery")
+    rng = np.random.default_rng(5)
+    n = 4000
+    ev = np.zeros(n, faery.EVENTS_DTYPE)
+    ev["t"] = np.sort(rng.integers(1_500, 3_000_000, n))
+    ev["x"], ev["y"] = rng.integers(0, size[0], n), rng.integers(0, size[1], n)
+    ev["on"] = rng.random(n) < 0.5
+    path = tmp_path / f"f{suffix}"
+    faery.events_stream_from_array(ev, dimensions=size).to_file(
+        str(path), **({"version": version} if version else {}))
+    rec = open_recording(path)
+    assert (rec.width, rec.height) == size
+    got, _ = collect(rec)
+    t0 = 0
+    if version:
+        assert rec.format == version and rec.header.t0_us == int(ev["t"][0]), rec.header
+        t0 = rec.header.t0_us
+    assert_events_equal(got, oracle_events(ev["t"] - t0, ev["x"], ev["y"], ev["on"]), "faery")
+
+
 def test_evt3_faery_encoder_round_trip(tmp_path):
     faery = pytest.importorskip("faery")
     rng = np.random.default_rng(7)

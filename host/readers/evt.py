@@ -361,13 +361,16 @@ class RawHeader:
     """The ``%`` header of a RAW file: ``format`` ("evt2", "evt3", another name for formats
     this module does not decode, or None when the header names none), ``width`` / ``height``
     (None when absent), ``data_offset`` (byte where the words start), ``lines`` (header text
-    without the leading ``%``)."""
+    without the leading ``%``), ``t0_us``: the ``% t0 N`` line that faery writes when it moves
+    a recording's time origin to 0 (its original first timestamp; None when absent). The
+    readers keep the file's own timestamps, as the hardware sees them in the words."""
 
     format: str | None
     width: int | None
     height: int | None
     data_offset: int
     lines: tuple[str, ...]
+    t0_us: int | None = None
 
 
 _PRINTABLE = frozenset(range(0x20, 0x7F)) | {0x09, 0x0D}
@@ -389,7 +392,7 @@ def read_raw_header(path: str | Path) -> RawHeader:
     ``% end`` ends the header). Format from ``% evt 2.0`` / ``% evt 3.0`` or ``% format
     EVT3;...``; geometry from ``% geometry WxH`` or ``width=`` / ``height=`` in ``% format``.
     A file that does not start with ``%`` has an empty header (data_offset 0)."""
-    fmt = width = height = None
+    fmt = width = height = t0 = None
     lines = []
     offset = 0
     with open(path, "rb") as f:
@@ -421,7 +424,9 @@ def read_raw_header(path: str | Path) -> RawHeader:
                 m = re.fullmatch(r"\s*(\d+)\s*x\s*(\d+)\s*", value)
                 if m:
                     width, height = int(m.group(1)), int(m.group(2))
-    return RawHeader(fmt, width, height, offset, tuple(lines))
+            elif key == "t0" and value.strip().isdigit():
+                t0 = int(value)
+    return RawHeader(fmt, width, height, offset, tuple(lines), t0)
 
 
 class RawRecording(Recording):
