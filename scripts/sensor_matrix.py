@@ -15,7 +15,7 @@ format, the event truth (``host/realtruth.py``) and the metrics. The scene's exa
 scored too (``exact``): they check the event truth at that sensor's scale.
 
     python scripts/sensor_matrix.py [--sensor NAME ...] [--scene NAME ...] [--duration 1]
-        [--seed 7] [--out DIR] [--json OUT]
+        [--seed 7] [--out DIR] [--json OUT] [--support2]
 
 docs/evaluation.md, "Sensors we do not have".
 """
@@ -122,10 +122,10 @@ def write(rec: SyntheticRecording, sensor: Sensor, path: Path) -> int:
     return len(ev)
 
 
-def evaluate(path: Path, sensor: Sensor, out_json: Path) -> dict:
+def evaluate(path: Path, sensor: Sensor, out_json: Path, extra=()) -> dict:
     from evcollide.host.cli import main
     argv = ["evaluate", "--recording", str(path), "--profile", "default,dissertation",
-            "--quiet", "--json", str(out_json)]
+            "--quiet", "--json", str(out_json), *extra]
     if sensor.suffix == ".txt":
         argv += ["--format", "dissertation", "--frame", f"{sensor.width}x{sensor.height}"]
     rc = main(argv)
@@ -159,6 +159,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--out", type=Path, default=Path("build/sensor_matrix"))
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--support2", action="store_true",
+                    help="also run the default with --support 2")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -174,11 +176,17 @@ def main(argv=None) -> int:
             t2 = time.perf_counter()
             row = {"sensor": s.name, "scene": scene, "file": str(path), "events": n,
                    "render_s": round(t1 - t0, 1), "evaluate_s": round(t2 - t1, 1)}
+            keys = ("windows", "windows_with_objects", "found", "false_alarm_rate",
+                    "precision", "recall")
             for run in doc["runs"]:
                 r = run["recordings"][str(path)]
-                row[run["profile"]] = {k: r[k] for k in ("windows", "windows_with_objects", "found",
-                                                         "false_alarm_rate", "precision",
-                                                         "recall")}
+                row[run["profile"]] = {k: r[k] for k in keys}
+                row.setdefault("notes", []).extend(run["notes"])
+            if a.support2:
+                d2 = evaluate(path, s, a.out / f"{s.name}_{scene}_s2.json",
+                              ("--profile", "default", "--support", "2"))
+                r = d2["runs"][0]["recordings"][str(path)]
+                row["default_support2"] = {k: r[k] for k in keys}
             w_us = int(doc["runs"][0]["params"]["window_us"])
             row["event_truth_vs_exact"] = event_truth_check(rec, w_us)
             rows.append(row)
@@ -188,6 +196,9 @@ def main(argv=None) -> int:
                   f"dissertation: found {100 * p['found']:6.1f} %, FA "
                   f"{100 * p['false_alarm_rate']:5.1f} %   event truth: area "
                   f"{100 * row['event_truth_vs_exact']['detection_area']:5.1f} %   "
+                  + (f"support 2: found {100 * row['default_support2']['found']:5.1f} %, FA "
+                     f"{100 * row['default_support2']['false_alarm_rate']:5.1f} %   "
+                     if a.support2 else "") +
                   f"({row['render_s']} + "
                   f"{row['evaluate_s']} s)", flush=True)
     if a.json:
