@@ -74,15 +74,28 @@ def _box_sum(img: np.ndarray, r: int) -> np.ndarray:
     return c[k:k + h, k:k + w] - c[0:h, k:k + w] - c[k:k + h, 0:w] + c[0:h, 0:w]
 
 
+def _grow_axis(mask: np.ndarray, s: int, axis: int) -> np.ndarray:
+    """``mask`` dilated by ``s`` ones along ``axis`` (scipy's centred origin: offsets
+    ``-(s - 1 - s // 2) .. s // 2`` around each output), by a running sum."""
+    m = np.moveaxis(mask, axis, 0).astype(np.int32)
+    n = m.shape[0]
+    hi, lo = s // 2, s - 1 - s // 2          # output i sees inputs i - lo .. i + hi
+    c = np.zeros((n + 1,) + m.shape[1:], dtype=np.int32)
+    np.cumsum(m, axis=0, out=c[1:])
+    idx = np.arange(n)
+    top = np.minimum(idx + hi + 1, n)
+    bot = np.maximum(idx - lo, 0)
+    return np.moveaxis((c[top] - c[bot]) > 0, 0, axis)
+
+
 def link_grow(mask: np.ndarray, s: int) -> np.ndarray:
     """``mask`` dilated by the ``s`` x ``s`` square (scipy's origin: the centre, ``s // 2``
-    for an even ``s``), as a column then a row: the same set as the square, ``s / 2`` times
-    fewer operations (38 x 38 at 1280 x 720)."""
-    from scipy import ndimage
+    for an even ``s``), as a column then a row of running sums: the same set as
+    ``scipy.ndimage.binary_dilation`` with the square, without its per-element passes (a
+    38 x 38 square at 1280 x 720)."""
     if s <= 1:
         return mask.copy()
-    col = ndimage.binary_dilation(mask, structure=np.ones((s, 1), dtype=bool))
-    return ndimage.binary_dilation(col, structure=np.ones((1, s), dtype=bool))
+    return _grow_axis(_grow_axis(mask, s, 0), s, 1)
 
 
 def noise_level(ctx: np.ndarray, block: int = 16) -> float:
