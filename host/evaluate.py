@@ -582,9 +582,12 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 truths[key] = out
                 noise_hz = float(np.median(levels)) / (step * 1e-6) if levels else 0.0
                 if noise_hz > NOISE_NOTE_HZ and params.support < 2:
+                    held = ("more than the support filter k = 1 holds (about 1 Hz)"
+                            if params.support == 1 else "and this run has no support filter "
+                            "(k = 1 holds about 1 Hz)")
                     note = (f"{Path(path).name}: background activity about {noise_hz:.1f} Hz "
-                            f"per pixel (the event truth's estimate); the support filter "
-                            f"k = {params.support} holds about 1 Hz: --support 2 holds 2-3 Hz")
+                            f"per pixel (the event truth's estimate), {held}; --support 2 "
+                            f"holds 2-3 Hz")
                     if note not in r.notes:
                         r.notes.append(note)
             truth = truths[key]

@@ -17,8 +17,9 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
    support_min`` (3) and ``m_own`` the smallest ``m >= own_min`` (1) that a Poisson count of
    the noise alone (mean ``(n - 1) lambda`` over the context, ``(n - 1) lambda / windows`` in
    window k, ``n`` pixels in the square) reaches with probability at most ``noise_tail``
-   (1e-3). Without noise they are 3 and 1; at 1 Hz per pixel over 50 ms windows 12 and 7.
-   The core test keeps the noise that a fast object's trail supports (its events of window
+   (1e-3; scaled by ``320 * 240 / (width * height)`` on larger frames, so that a frame holds
+   as many chance passes at any size). Without noise they are 3 and 1; at 1 Hz per pixel
+   over 50 ms windows on 320 x 240, 12 and 7. The core test keeps the noise that a fast object's trail supports (its events of window
    k-1 or k+1) out of the box.
 3. **Objects**: supported pixels holding events of window k are linked when their Chebyshev
    distance is at most ``link_px`` (default ``max(3, round(0.03 * max(width, height)))``:
@@ -54,6 +55,11 @@ class TruthParams:
     own_min: int = 1
     noise_adaptive: bool = True
     noise_tail: float = 1e-3
+
+    def tail(self, pixels: int) -> float:
+        """The per-pixel tail for a frame of ``pixels``: ``noise_tail`` up to 320 x 240,
+        scaled down with the area beyond it (as many chance passes per frame at 1280 x 720)."""
+        return float(self.noise_tail) * min(1.0, 76_800 / max(1, int(pixels)))
     link_px: int | None = None
     min_events: int = 20
     min_extent: int = 5
@@ -125,8 +131,9 @@ def support_minimums(ctx: np.ndarray, windows: int, params: "TruthParams"
         return int(params.support_min), int(params.own_min)
     n_other = (2 * params.support_radius + 1) ** 2 - 1
     lam = noise_level(ctx)
-    return (poisson_minimum(n_other * lam, params.noise_tail, params.support_min),
-            poisson_minimum(n_other * lam / max(1, windows), params.noise_tail,
+    tail = params.tail(ctx.size)
+    return (poisson_minimum(n_other * lam, tail, params.support_min),
+            poisson_minimum(n_other * lam / max(1, windows), tail,
                             params.own_min))
 
 

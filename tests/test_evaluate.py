@@ -213,6 +213,9 @@ def test_window_truth_follows_the_noise_rate():
     m_ctx, m_own = support_minimums(ctx.reshape(h, w), 3, TruthParams())
     assert m_ctx > 3 and m_own > 1, (m_ctx, m_own)
     assert support_minimums(np.zeros((h, w), np.int64), 3, TruthParams()) == (3, 1)
+    # the tail per pixel shrinks with frames above 320 x 240: as many chance passes a frame
+    assert TruthParams().tail(320 * 240) == TruthParams().tail(160 * 120) == 1e-3
+    assert TruthParams().tail(1280 * 720) == pytest.approx(1e-3 / 12)
 
 
 def test_window_truth_leaves_out_a_fast_objects_trail():

@@ -1,0 +1,43 @@
+"""The default profile on simulated static-camera recordings of sensors we do not hold, written
+in their own file formats (scripts/sensor_matrix.py, docs/evaluation.md "Sensors we do not
+have"): the real-data criterion of issue 3 on each format and frame size, the event truth
+against the scene's exact boxes, and the noise note."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "sensor_matrix.py"
+
+
+def test_sensor_matrix_formats_and_criterion(tmp_path):
+    out = tmp_path / "m.json"
+    argv = [sys.executable, str(SCRIPT), "--sensor", "davis240", "--sensor", "davis346",
+            "--sensor", "gen3", "--sensor", "gen4", "--scene", "walk", "--scene", "walk_2hz",
+            "--duration", "0.3", "--out", str(tmp_path / "files"), "--json", str(out),
+            "--support2"]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = {(r["sensor"], r["scene"]): r for r in json.loads(out.read_text())}
+    assert len(rows) == 8, sorted(rows)
+    suffixes = {Path(r["file"]).suffix for r in rows.values()}
+    assert suffixes == {".txt", ".aedat4", ".raw"}, suffixes
+    for (sensor, scene), r in rows.items():
+        where = f"{sensor}/{scene}"
+        assert r["event_truth_vs_exact"]["detection_area"] == 1.0, (where, r)
+        d, s2 = r["default"], r["default_support2"]
+        assert d["windows"] == 6 and d["windows_with_objects"] == 6, (where, d)
+        assert s2["found"] >= 0.9 and s2["false_alarm_rate"] <= 0.05, (where, s2)
+        assert r["dissertation"]["found"] == 0.0, (where, r["dissertation"])
+        noisy = [n for n in r["notes"] if "background activity" in n]
+        if scene == "walk":
+            assert d["found"] >= 0.9 and d["false_alarm_rate"] <= 0.05, (where, d)
+            assert noisy == [], (where, noisy)
+        else:
+            # 2 Hz per pixel: beyond the default's support filter, and the run says so
+            # (the dissertation's run, without a support filter, gets its own note)
+            assert any("k = 1 holds (about 1 Hz); --support 2" in n for n in noisy), \
+                (where, r["notes"])
