@@ -69,6 +69,9 @@ def _add_input_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calib", default=None, help="RPG calib.txt (fx fy cx cy k1 k2 p1 p2 k3)")
     p.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels")
     p.add_argument("--gyro", default=None, help="constant angular velocity wx,wy,wz (rad/s)")
+    p.add_argument("--gyro-bias", default="auto", metavar="auto|none|WX,WY,WZ",
+                   help="gyro bias subtracted from the IMU (rad/s, IMU frame); auto: the "
+                        "median of a still first second (default)")
     p.add_argument("--frame", default=None, help="sensor size WxH")
 
 
@@ -225,7 +228,29 @@ def _omega_source(args, rec, cam, params):
                       imu.source)
     if args.imu_mode not in ("offline", "causal"):
         raise InputError.option("--imu-mode", f"must be offline or causal, not {args.imu_mode!r}")
-    return OmegaSource(cam, imu=imu, gyro=gyro, mode=args.imu_mode, window_us=params.window_us)
+    imu, note = _debiased(imu, getattr(args, "gyro_bias", "none"))
+    omega = OmegaSource(cam, imu=imu, gyro=gyro, mode=args.imu_mode, window_us=params.window_us)
+    omega.note = note
+    return omega
+
+
+def _debiased(imu, choice: str | None):
+    """``(imu, note)``: ``imu`` with the ``--gyro-bias`` choice applied, and a one-line note
+    saying what was done (None when nothing was asked)."""
+    from evcollide.host.imu import still_bias, subtract_bias
+    text = (choice or "none").strip().lower()
+    if text == "none":
+        return imu, None
+    if text == "auto":
+        if imu is None:
+            return imu, None
+        est = still_bias(imu)
+        name = Path(imu.source).name if imu.source else "IMU"
+        return (imu if est.bias is None else subtract_bias(imu, est.bias)), f"{name}: {est.reason}"
+    b = np.array(_floats("--gyro-bias", choice, 3))
+    if imu is None:
+        raise InputError.option("--gyro-bias", "needs an IMU (the recording's own or --imu FILE)")
+    return subtract_bias(imu, b), None
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -334,6 +359,8 @@ def cmd_detect(args) -> int:
     rec = _open(args)
     cam = _camera(args, rec)
     omega = _omega_source(args, rec, cam, params)
+    if omega.note and not args.quiet:
+        print(f"note: {omega.note}", file=sys.stderr)
     outputs = _Outputs(args, str(args.recording), args.engine, args.warp, params.window_us,
                        (cam.height, cam.width), quiet=args.quiet)
     _run_to_outputs(rec, cam, omega, params, args, outputs)

@@ -561,8 +561,9 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 if note not in r.notes:
                     r.notes.append(note)
             rec, cam, omega, warp, note = _recording_setup(path, r, args)
-            if note and note not in r.notes:
-                r.notes.append(note)
+            for n in (note, omega.note):
+                if n and n not in r.notes:
+                    r.notes.append(n)
             params = r.params
             adaptive = future_config(args, cam, params)["adaptive"]
             key = (params.window_us, adaptive)

@@ -11,16 +11,29 @@ Two modes:
   recording, the best estimate.
 * ``causal``: window k uses the IMU over [t_start - W, t_start): what a live system knows when
   the window starts (one window of lag).
+
+Gyro bias (:func:`still_bias`): MEMS gyros read a zero-rate offset of up to a few deg/s until
+calibrated, and recordings store the raw reading. The default profile's gate closes at 0.04
+rad/s (2.3 deg/s), so an uncalibrated offset of that size blinds it on a still camera. When a
+recording's IMU is still over its first second (every 20 ms block mean within 0.01 rad/s of
+every other, per axis) and its median rate is at most 0.06 rad/s, that median is taken as the
+bias and subtracted (``--gyro-bias auto``, the default for recordings); a camera that moves in
+that second, or turns faster, keeps its raw gyro. A camera that turns slowly and steadily
+through its first second is indistinguishable from a bias: ``--gyro-bias none`` keeps the raw
+reading, ``--gyro-bias wx,wy,wz`` subtracts a calibrated one.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from evcollide.golden.types import Imu
 from evcollide.host.errors import InputError
 
-__all__ = ["ImuIntegrator", "window_omega", "IMU_MODES"]
+__all__ = ["ImuIntegrator", "window_omega", "IMU_MODES", "BiasEstimate", "still_bias",
+           "subtract_bias"]
 
 IMU_MODES = ("offline", "causal")
 
@@ -123,3 +136,59 @@ def _where(imu: Imu, i: int) -> str:
     if imu.origin is not None:
         return f"{src}:{int(imu.origin[i])}"
     return f"{src}: sample {i + 1}"
+
+
+#: :func:`still_bias`: the span examined, its block, the stillness bound, the largest bias.
+STILL_SPAN_US = 1_000_000
+STILL_BLOCK_US = 20_000
+STILL_SPREAD_RAD_S = 0.01
+BIAS_MAX_RAD_S = 0.06
+
+
+@dataclass(frozen=True)
+class BiasEstimate:
+    """``bias`` (3,) rad/s in the IMU frame, or None when the IMU was not still; ``reason``:
+    one line saying which and why."""
+
+    bias: np.ndarray | None
+    reason: str
+
+
+def still_bias(imu: Imu, span_us: int = STILL_SPAN_US, block_us: int = STILL_BLOCK_US,
+               max_spread: float = STILL_SPREAD_RAD_S, max_bias: float = BIAS_MAX_RAD_S
+               ) -> BiasEstimate:
+    """The gyro bias from the IMU's first ``span_us`` when the camera is still there (module
+    docstring): the per-axis median, if every ``block_us`` block mean lies within
+    ``max_spread`` of every other on each axis and the median's norm is at most ``max_bias``."""
+    t = np.asarray(imu.t_us, dtype=np.int64)
+    g = np.asarray(imu.gyro, dtype=np.float64)
+    if t.shape[0] == 0:
+        return BiasEstimate(None, "no IMU samples")
+    sel = t < t[0] + int(span_us)
+    span_s = (int(t[sel][-1]) - int(t[0])) * 1e-6
+    blocks = (t[sel] - t[0]) // int(block_us)
+    if int(sel.sum()) < 20 or np.unique(blocks).shape[0] < 5:
+        return BiasEstimate(None, f"too few IMU samples in the first {span_us / 1e6:g} s to "
+                                  f"tell a bias from motion")
+    n = np.bincount(blocks)
+    has = n > 0
+    means = np.stack([np.bincount(blocks, weights=g[sel, a])[has] / n[has] for a in range(3)],
+                     axis=1)
+    spread = float((means.max(axis=0) - means.min(axis=0)).max())
+    if spread > max_spread:
+        return BiasEstimate(None, f"the IMU moves in its first {span_s:.2f} s (20 ms means "
+                                  f"spread {spread:.3f} rad/s > {max_spread:g}): raw gyro kept")
+    b = np.median(g[sel], axis=0)
+    if float(np.linalg.norm(b)) > max_bias:
+        return BiasEstimate(None, f"the IMU reads a steady {np.linalg.norm(b):.3f} rad/s in its "
+                                  f"first {span_s:.2f} s (> {max_bias:g}: a turn, not a bias): "
+                                  f"raw gyro kept")
+    return BiasEstimate(b, f"gyro bias ({b[0]:.4f}, {b[1]:.4f}, {b[2]:.4f}) rad/s estimated "
+                           f"over the IMU's still first {span_s:.2f} s and subtracted "
+                           f"(--gyro-bias none keeps the raw gyro)")
+
+
+def subtract_bias(imu: Imu, bias) -> Imu:
+    """``imu`` with ``bias`` (3,) rad/s, IMU frame, subtracted from every gyro sample."""
+    b = np.asarray(bias, dtype=np.float64).reshape(3)
+    return Imu(imu.t_us, imu.gyro - b, imu.accel, imu.origin, imu.source)

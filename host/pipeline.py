@@ -81,6 +81,8 @@ class OmegaSource:
         self.mode = mode
         self.window_us = int(window_us)
         self.held_windows = 0
+        #: one line on how the IMU was prepared (its gyro bias), set by the CLI, or None
+        self.note: str | None = None
         self._integ = None
         if imu is not None:
             self._integ = ImuIntegrator(imu)

@@ -6,10 +6,11 @@ including ones we do not hold. We hold one (the DVXplorer person). This script m
 others a user would bring, as far as a simulator can: per sensor (frame, focal length in
 pixels, file format), static-camera scenes at the scale that sensor sees them (a person
 walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, the walker with
-1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, and a faint
-one: clothes of low contrast against the background), rendered by ``evcollide.host.synth`` and written
+1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, a faint one
+(clothes of low contrast against the background), and the walker with an uncalibrated gyro
+reading 2 deg/s at rest), rendered by ``evcollide.host.synth`` and written
 with faery (AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact
-truth. Each file then goes through exactly what a user runs,
+truth, the gyro beside them as ``t_us gx gy gz`` text (``--imu``). Each file then goes through exactly what a user runs,
 ``evcollide evaluate --recording FILE --profile default,dissertation``: the reader of its
 format, the event truth (``host/realtruth.py``) and the metrics. The scene's exact boxes are
 scored too (``exact``): they check the event truth at that sensor's scale.
@@ -32,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evcollide.host.convert import format_event_lines
+from evcollide.golden.types import Imu
+from evcollide.host.convert import format_event_lines, format_imu_lines
 from evcollide.host.synth import ObjectSpec, SceneConfig, SyntheticRecording
 
 
@@ -71,7 +73,7 @@ def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
 def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]:
     """The scene's objects at sensor ``s``'s scale, and its noise rate per pixel (Hz)."""
     f = s.focal_px
-    if scene in ("walk", "walk_noisy", "walk_2hz"):
+    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_bias"):
         objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s),)
     elif scene == "far":
         objs = (_person(f, 12.0, 1.0, 0.3, 0.5, 1.0, s),)
@@ -93,7 +95,11 @@ def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]
     return objs, noise
 
 
-SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz")
+SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz", "walk_bias")
+
+#: The gyro's zero-rate offset (rad/s, IMU frame): the synthetic default (0.6 deg/s), and an
+#: uncalibrated MEMS gyro's 2 deg/s for ``walk_bias``.
+BIAS = {"walk_bias": (0.01, 0.035, -0.01)}
 
 
 def make(sensor: Sensor, scene: str, seed: int, duration_s: float) -> SyntheticRecording:
@@ -103,13 +109,20 @@ def make(sensor: Sensor, scene: str, seed: int, duration_s: float) -> SyntheticR
                       width=sensor.width, height=sensor.height, fx=sensor.focal_px,
                       fy=sensor.focal_px, objects=objs, noise_rate_hz=noise,
                       hot_pixels=sensor.hot_pixels,
+                      gyro_bias_rad_s=BIAS.get(scene, (0.008, -0.005, 0.003)),
                       # one rendered frame per 0.5 px of the fastest object, at most 4 kHz
                       max_step_px=max(0.5, fast / 4000.0))
     return SyntheticRecording(cfg)
 
 
 def write(rec: SyntheticRecording, sensor: Sensor, path: Path) -> int:
+    """The events in the sensor's format at ``path``, the gyro as ``t_us gx gy gz`` text
+    beside it (``.imu.txt``, on the events' clock: a RAW file's time starts at 0)."""
     ev = rec.events()
+    imu = rec.imu()
+    t0 = int(ev["t"][0]) if sensor.suffix == ".raw" and len(ev) else 0
+    imu_path = path.with_suffix(".imu.txt")
+    imu_path.write_bytes(format_imu_lines(Imu(imu.t_us - t0, imu.gyro)))
     if sensor.suffix == ".txt":
         path.write_bytes(format_event_lines(ev))
         return len(ev)
@@ -125,7 +138,8 @@ def write(rec: SyntheticRecording, sensor: Sensor, path: Path) -> int:
 def evaluate(path: Path, sensor: Sensor, out_json: Path, extra=()) -> dict:
     from evcollide.host.cli import main
     argv = ["evaluate", "--recording", str(path), "--profile", "default,dissertation",
-            "--quiet", "--json", str(out_json), *extra]
+            "--quiet", "--json", str(out_json), "--imu", str(path.with_suffix(".imu.txt")),
+            *extra]
     if sensor.suffix == ".txt":
         argv += ["--format", "dissertation", "--frame", f"{sensor.width}x{sensor.height}"]
     rc = main(argv)
@@ -182,6 +196,11 @@ def main(argv=None) -> int:
                 r = run["recordings"][str(path)]
                 row[run["profile"]] = {k: r[k] for k in keys}
                 row.setdefault("notes", []).extend(run["notes"])
+            if scene == "walk_bias":
+                d3 = evaluate(path, s, a.out / f"{s.name}_{scene}_raw.json",
+                              ("--profile", "default", "--gyro-bias", "none"))
+                r = d3["runs"][0]["recordings"][str(path)]
+                row["default_raw_gyro"] = {k: r[k] for k in keys}
             if a.support2:
                 d2 = evaluate(path, s, a.out / f"{s.name}_{scene}_s2.json",
                               ("--profile", "default", "--support", "2"))
