@@ -228,29 +228,31 @@ def _omega_source(args, rec, cam, params):
                       imu.source)
     if args.imu_mode not in ("offline", "causal"):
         raise InputError.option("--imu-mode", f"must be offline or causal, not {args.imu_mode!r}")
-    imu, note = _debiased(imu, getattr(args, "gyro_bias", "none"))
+    imu, bias, note = _debiased(imu, getattr(args, "gyro_bias", "none"))
     omega = OmegaSource(cam, imu=imu, gyro=gyro, mode=args.imu_mode, window_us=params.window_us)
-    omega.note = note
+    omega.note, omega.bias = note, bias
     return omega
 
 
 def _debiased(imu, choice: str | None):
-    """``(imu, note)``: ``imu`` with the ``--gyro-bias`` choice applied, and a one-line note
-    saying what was done (None when nothing was asked)."""
+    """``(imu, bias, note)``: ``imu`` with the ``--gyro-bias`` choice applied, the bias
+    subtracted (None: none), and a one-line note on what auto did (None otherwise)."""
     from evcollide.host.imu import still_bias, subtract_bias
     text = (choice or "none").strip().lower()
     if text == "none":
-        return imu, None
+        return imu, None, None
     if text == "auto":
         if imu is None:
-            return imu, None
+            return imu, None, None
         est = still_bias(imu)
         name = Path(imu.source).name if imu.source else "IMU"
-        return (imu if est.bias is None else subtract_bias(imu, est.bias)), f"{name}: {est.reason}"
+        if est.bias is None:
+            return imu, None, f"{name}: {est.reason}"
+        return subtract_bias(imu, est.bias), est.bias, f"{name}: {est.reason}"
     b = np.array(_floats("--gyro-bias", choice, 3))
     if imu is None:
         raise InputError.option("--gyro-bias", "needs an IMU (the recording's own or --imu FILE)")
-    return subtract_bias(imu, b), None
+    return subtract_bias(imu, b), b, None
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -339,6 +341,8 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
     summary = {"windows": len(outputs.doc["windows"]), "events": stats.events,
                "dropped_out_of_frame": dropped, "reordered": stats.reordered,
                "imu_held_windows": omega.held_windows, "omega_source": omega.kind,
+               "gyro_bias_rad_s": (None if omega.bias is None
+                                   else [round(float(v), 6) for v in omega.bias]),
                "detections": outputs.detections,
                "seconds": round(time.perf_counter() - t0, 3)}
     outputs.finish(summary, error)

@@ -83,6 +83,8 @@ class OmegaSource:
         self.held_windows = 0
         #: one line on how the IMU was prepared (its gyro bias), set by the CLI, or None
         self.note: str | None = None
+        #: the gyro bias (3,) rad/s, IMU frame, subtracted from ``imu`` before it came here
+        self.bias: np.ndarray | None = None
         self._integ = None
         if imu is not None:
             self._integ = ImuIntegrator(imu)

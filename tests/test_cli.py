@@ -317,3 +317,53 @@ def test_verilog_command_writes_the_top_level(capsys, tmp_path):
     src = out.read_text()
     assert "module evcollide_davis240" in src
     expect_error(capsys, "option --preset", "verilog", "--preset", "vga", "-o", out)
+
+
+def _imu_file(path, t, gyro):
+    path.write_text("".join(f"{int(a)} {g[0]:.9f} {g[1]:.9f} {g[2]:.9f}\n"
+                            for a, g in zip(t, gyro)))
+    return path
+
+
+def test_gyro_bias_auto_none_and_given(capsys, tmp_path, rec):
+    # a still IMU reading 2 deg/s (0.035 rad/s) with noise: auto takes the median off and says
+    # so; none keeps it; numbers subtract those; a bad value or no IMU is one line
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 200_000, 1000)             # 0.2 s: ten 20 ms blocks
+    g = np.array([0.01, 0.035, -0.01]) + rng.normal(0, 0.002, (t.size, 3))
+    imu = _imu_file(tmp_path / "imu.csv", t, g)
+    docs = {}
+    for choice in ("auto", "none", "0.01,0.035,-0.01"):
+        js = tmp_path / f"{choice}.json"
+        rc, out, err = run_cli(capsys, "detect", rec, "--imu", imu, "--warp", "none",
+                               "--gyro-bias", choice, "--json", js)
+        assert rc == 0, err
+        docs[choice] = json.loads(js.read_text())["summary"]["gyro_bias_rad_s"]
+        assert ("gyro bias (" in err) == (choice == "auto"), err
+    assert np.allclose(docs["auto"], np.median(g, axis=0), atol=1e-6), docs
+    assert docs["none"] is None and docs["0.01,0.035,-0.01"] == [0.01, 0.035, -0.01]
+    expect_error(capsys, "option --gyro-bias: expected 3 comma-separated numbers", "detect",
+                 rec, "--imu", imu, "--gyro-bias", "x")
+    expect_error(capsys, "option --gyro-bias: needs an IMU", "detect", rec, "--warp", "none",
+                 "--gyro-bias", "0,0,0")
+
+
+def test_still_bias_declines_motion_and_turns():
+    from evcollide.golden.types import Imu
+    from evcollide.host.imu import still_bias
+    rng = np.random.default_rng(4)
+    t = np.arange(0, 2_000_000, 1000)
+    noise = rng.normal(0, 0.003, (t.size, 3))
+    still = still_bias(Imu(t, noise + [0.02, -0.01, 0.005]))
+    assert np.allclose(still.bias, [0.02, -0.01, 0.005], atol=5e-4), still
+    assert "first 1.00 s" in still.reason
+    # a rotation that swings (0.1 rad/s amplitude at 2 Hz) in the first second: kept raw
+    swing = np.zeros((t.size, 3))
+    swing[:, 1] = 0.1 * np.sin(2 * np.pi * 2 * t * 1e-6)
+    moving = still_bias(Imu(t, noise + swing))
+    assert moving.bias is None and "moves" in moving.reason, moving
+    # a steady turn of 0.1 rad/s (5.7 deg/s) is not a bias
+    turn = still_bias(Imu(t, noise + [0.0, 0.1, 0.0]))
+    assert turn.bias is None and "a turn, not a bias" in turn.reason, turn
+    few = still_bias(Imu(t[:10], noise[:10]))
+    assert few.bias is None and "too few" in few.reason, few

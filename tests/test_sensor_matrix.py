@@ -41,3 +41,17 @@ def test_sensor_matrix_formats_and_criterion(tmp_path):
             # (the dissertation's run, without a support filter, gets its own note)
             assert any("k = 1 holds (about 1 Hz); --support 2" in n for n in noisy), \
                 (where, r["notes"])
+
+
+def test_sensor_matrix_uncalibrated_gyro(tmp_path):
+    # a still DAVIS346 whose gyro reads 2 deg/s at rest: with the raw reading the default's
+    # gate closes and finds nothing; the still-second bias estimate (the default) restores it
+    out = tmp_path / "b.json"
+    argv = [sys.executable, str(SCRIPT), "--sensor", "davis346", "--scene", "walk_bias",
+            "--duration", "0.3", "--out", str(tmp_path / "files"), "--json", str(out)]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (r,) = json.loads(out.read_text())
+    assert r["default"]["found"] >= 0.9 and r["default"]["false_alarm_rate"] <= 0.05, r
+    assert r["default_raw_gyro"]["found"] == 0.0, r["default_raw_gyro"]
+    assert any("gyro bias (0.01" in n for n in r["notes"]), r["notes"]
