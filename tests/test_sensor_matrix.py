@@ -54,4 +54,4 @@ def test_sensor_matrix_uncalibrated_gyro(tmp_path):
     (r,) = json.loads(out.read_text())
     assert r["default"]["found"] >= 0.9 and r["default"]["false_alarm_rate"] <= 0.05, r
     assert r["default_raw_gyro"]["found"] == 0.0, r["default_raw_gyro"]
-    assert any("gyro bias (0.01" in n for n in r["notes"]), r["notes"]
+    assert any("gyro bias (" in n and "subtracted" in n for n in r["notes"]), r["notes"]
