@@ -363,7 +363,7 @@ def cmd_detect(args) -> int:
     rec = _open(args)
     cam = _camera(args, rec)
     omega = _omega_source(args, rec, cam, params)
-    if omega.note and not args.quiet:
+    if omega.note and omega.bias is not None and not args.quiet:
         print(f"note: {omega.note}", file=sys.stderr)
     outputs = _Outputs(args, str(args.recording), args.engine, args.warp, params.window_us,
                        (cam.height, cam.width), quiet=args.quiet)
