@@ -45,7 +45,8 @@ import numpy as np
 
 from evcollide.host.metrics import BoxT
 
-__all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums", "window_truth", "recording_truth", "iter_recording_truth"]
+__all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
+           "against_exact", "window_truth", "recording_truth", "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
@@ -225,22 +226,29 @@ def recording_truth(rec, window_us: int, width: int, height: int,
     return out[:max_windows] if max_windows is not None else out
 
 
+def against_exact(rec, window_us: int, params: TruthParams = TruthParams()):
+    """The event truth of a synthetic recording ``rec`` scored as if it were a detector
+    against the scene's exact boxes (a ``metrics.Tally``): detection area and recall near 1
+    mean it marks every moving object and nothing else."""
+    from evcollide.host.metrics import Tally, score_window, split_truth
+    exact = rec.ground_truth(window_us)
+    ours = recording_truth(rec, window_us, rec.width, rec.height, params)
+    t = Tally()
+    for k, boxes in enumerate(ours):
+        req, ign = split_truth(exact[k] if k < len(exact) else [])
+        t.add(score_window(req, boxes, ign), k)
+    return t
+
+
 def _validate(seed: int = 7, duration_s: float = 0.5, window_us: int = 10_000) -> None:
     """Score the event truth against the exact truth on the static synthetic presets."""
-    from evcollide.host.metrics import Tally, score_window, split_truth
+    from evcollide.host.metrics import Tally
     from evcollide.host.scenarios import make_scene
     total = Tally()
     print(f"{'preset':18s} {'windows':>7s} {'area %':>7s} {'each %':>7s} {'P':>5s} {'R':>5s}")
     for name in ("static", "dynamic_object_1", "dynamic_object_2", "dynamic_object_3",
                  "dynamic_object_4"):
-        rec = make_scene(name, seed=seed, duration_s=duration_s)
-        cam = rec.camera()
-        exact = rec.ground_truth(window_us)
-        ours = recording_truth(rec, window_us, cam.width, cam.height)
-        t = Tally()
-        for k, boxes in enumerate(ours):
-            req, ign = split_truth(exact[k] if k < len(exact) else [])
-            t.add(score_window(req, boxes, ign), k)
+        t = against_exact(make_scene(name, seed=seed, duration_s=duration_s), window_us)
         total.merge(t)
         s = t.summary()
         print(f"{name:18s} {s['windows']:7d} {100 * s['detection_area']:7.1f} "

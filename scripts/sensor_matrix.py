@@ -149,18 +149,10 @@ def evaluate(path: Path, sensor: Sensor, out_json: Path, extra=()) -> dict:
 
 
 def event_truth_check(rec: SyntheticRecording, window_us: int) -> dict:
-    """The event truth (what ``evaluate --recording`` scores against) scored as if it were a
-    detector against the scene's exact boxes: detection area and recall near 1 mean the event
-    truth marks every moving object and nothing else at this sensor's scale."""
-    from evcollide.host.metrics import Tally, score_window, split_truth
-    from evcollide.host.realtruth import recording_truth
-    exact = rec.ground_truth(window_us)
-    ours = recording_truth(rec, window_us, rec.width, rec.height)
-    t = Tally()
-    for k, boxes in enumerate(ours):
-        req, ign = split_truth(exact[k] if k < len(exact) else [])
-        t.add(score_window(req, boxes, ign), k)
-    s = t.summary()
+    """The event truth (what ``evaluate --recording`` scores against) against the scene's
+    exact boxes, at this sensor's scale."""
+    from evcollide.host.realtruth import against_exact
+    s = against_exact(rec, window_us).summary()
     return {k: s[k] for k in ("windows", "detection_area", "each_object", "precision",
                               "recall")}
 
