@@ -98,6 +98,10 @@ def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
                    help="support filter before the morphology: keep a mask pixel only when K "
                         "of its 4 neighbours before it in raster order (W, NW, N, NE) are set "
                         "(0: off; the default profile's 1)")
+    g.add_argument("--support-auto", action=argparse.BooleanOptionalAction, default=True,
+                   help="recordings: a run with the support filter (k = 1) uses k = 2 when "
+                        "the recording's background activity, estimated over its first "
+                        "second, exceeds 1.2 Hz per pixel (default on; off with --support K)")
     g.add_argument("--binning", type=int, default=None, help="1, 2, 4 or 8")
     g.add_argument("--warp", default="pinhole", help=f"one of {', '.join(WARPS)}")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
@@ -234,6 +238,36 @@ def _omega_source(args, rec, cam, params):
     return omega
 
 
+#: :func:`auto_support`: the noise rate (Hz per pixel) above which k = 1 becomes 2, and the
+#: rate above which events over most of the frame are a moving scene or flicker, not noise.
+SUPPORT_AUTO_HZ = 1.2
+SUPPORT_AUTO_MAX_HZ = 10.0
+
+
+def auto_support(args, params, rec, cam, noise_hz: float | None = None):
+    """``(params, note)``: ``params`` with the support filter raised from 1 to 2 when the
+    recording's background activity exceeds :data:`SUPPORT_AUTO_HZ` (``--support-auto``, on
+    unless ``--support K`` was given; profiles without the filter, as ``dissertation``, keep
+    theirs), and not beyond :data:`SUPPORT_AUTO_MAX_HZ` (there the events are a scene). ``noise_hz``: the estimate if known (else
+    :func:`evcollide.host.realtruth.estimate_noise_hz` over the first second)."""
+    if not getattr(args, "support_auto", False) or getattr(args, "support", None) is not None \
+            or params.support != 1:
+        return params, None
+    if noise_hz is None:
+        from evcollide.host.realtruth import estimate_noise_hz
+        noise_hz = estimate_noise_hz(rec, cam.width, cam.height)
+    if noise_hz <= SUPPORT_AUTO_HZ:
+        return params, None
+    if noise_hz > SUPPORT_AUTO_MAX_HZ:
+        return params, (f"{Path(str(rec.path)).name}: events over most of the frame, about "
+                        f"{noise_hz:.0f} Hz per pixel (first second): a moving camera or "
+                        f"flicker, not sensor noise; support filter kept at k = 1")
+    return params.replace(support=2), (
+        f"{Path(str(rec.path)).name}: background activity about {noise_hz:.1f} Hz per pixel "
+        f"(first second): support filter k = 2 (k = 1 holds about 1 Hz; --no-support-auto "
+        f"keeps 1)")
+
+
 def _debiased(imu, choice: str | None):
     """``(imu, bias, note)``: ``imu`` with the ``--gyro-bias`` choice applied, the bias
     subtracted (None: none), and a one-line note on what auto did (None otherwise)."""
@@ -341,6 +375,7 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
     summary = {"windows": len(outputs.doc["windows"]), "events": stats.events,
                "dropped_out_of_frame": dropped, "reordered": stats.reordered,
                "imu_held_windows": omega.held_windows, "omega_source": omega.kind,
+               "support": int(params.support),
                "gyro_bias_rad_s": (None if omega.bias is None
                                    else [round(float(v), 6) for v in omega.bias]),
                "detections": outputs.detections,
@@ -365,6 +400,9 @@ def cmd_detect(args) -> int:
     omega = _omega_source(args, rec, cam, params)
     if omega.note and omega.bias is not None and not args.quiet:
         print(f"note: {omega.note}", file=sys.stderr)
+    params, note = auto_support(args, params, rec, cam)
+    if note and not args.quiet:
+        print(f"note: {note}", file=sys.stderr)
     outputs = _Outputs(args, str(args.recording), args.engine, args.warp, params.window_us,
                        (cam.height, cam.width), quiet=args.quiet)
     _run_to_outputs(rec, cam, omega, params, args, outputs)

@@ -42,8 +42,8 @@ ALL_WARPS = ("pinhole", "seed", "none")
 #: Sweeps of ``--plot``: peak rotation rates (deg/s) and noise rates (Hz per pixel).
 ROTATION_SWEEP_DPS = (0.0, 1.0, 2.0, 5.0, 10.0, 30.0, 100.0, 300.0)
 NOISE_SWEEP_HZ = (0.0, 0.1, 0.3, 0.5, 1.0, 3.0, 10.0, 30.0)
-#: Recordings whose event-truth noise estimate exceeds this (Hz per pixel) get a note on
-#: the support filter (docs/evaluation.md, "Sensors we do not have").
+#: Recordings whose noise estimate (first second) exceeds this (Hz per pixel) and whose run
+#: keeps k < 2 get a note on the support filter (docs/evaluation.md, "Sensors we do not have").
 NOISE_NOTE_HZ = 1.2
 
 
@@ -550,10 +550,12 @@ def _recording_setup(path: str, run: Run, args):
 
 def _evaluate_recordings(runs, args, show_bar: bool) -> None:
     from evcollide.host.pipeline import frame_checked
-    from evcollide.host.realtruth import iter_recording_truth
+    from evcollide.host.cli import SUPPORT_AUTO_MAX_HZ, auto_support
+    from evcollide.host.realtruth import estimate_noise_hz, iter_recording_truth
     from evcollide.host.windows import iter_windows
     for path in args.recording or ():
         truths: dict = {}
+        noise_hz = None
         for r in runs:
             if r.modes is not None:
                 note = ("--motion-profile applies to the presets only: recordings run the main "
@@ -575,23 +577,30 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 if adaptive is not None:
                     from evcollide.host.adaptive import iter_adaptive_windows
                     wins = iter_adaptive_windows(wins, adaptive)
-                out, levels = [], []
-                for boxes in iter_recording_truth(wins, cam.width, cam.height, noise=levels):
+                out = []
+                for boxes in iter_recording_truth(wins, cam.width, cam.height):
                     out.append(boxes)
                     if args.max_windows is not None and len(out) > args.max_windows:
                         break
                 truths[key] = out
-                noise_hz = float(np.median(levels)) / (step * 1e-6) if levels else 0.0
-                if noise_hz > NOISE_NOTE_HZ and params.support < 2:
-                    held = ("more than the support filter k = 1 holds (about 1 Hz)"
-                            if params.support == 1 else "and this run has no support filter "
-                            "(k = 1 holds about 1 Hz)")
-                    note = (f"{Path(path).name}: background activity about {noise_hz:.1f} Hz "
-                            f"per pixel (the event truth's estimate), {held}; --support 2 "
-                            f"holds 2-3 Hz")
-                    if note not in r.notes:
-                        r.notes.append(note)
             truth = truths[key]
+            if noise_hz is None:
+                seen = None
+                if args.add_noise_hz:
+                    from evcollide.host.filters import add_background_activity
+                    seen = add_background_activity(rec.chunks(), cam.width, cam.height,
+                                                   args.add_noise_hz, seed=0)
+                noise_hz = estimate_noise_hz(rec, cam.width, cam.height, chunks=seen)
+            params, note = auto_support(args, params, rec, cam, noise_hz)
+            if note is None and NOISE_NOTE_HZ < noise_hz <= SUPPORT_AUTO_MAX_HZ \
+                    and params.support < 2:
+                held = ("more than the support filter k = 1 holds (about 1 Hz)"
+                        if params.support == 1 else "and this run has no support filter "
+                        "(k = 1 holds about 1 Hz)")
+                note = (f"{Path(path).name}: background activity about {noise_hz:.1f} Hz "
+                        f"per pixel (first second), {held}; --support 2 holds 2-3 Hz")
+            if note and note not in r.notes:
+                r.notes.append(note)
             bar = _bar(None, show_bar, Path(path).name)
             run_w = Run(r.profile, params, warp)
             chunks = None

@@ -46,7 +46,7 @@ import numpy as np
 from evcollide.host.metrics import BoxT
 
 __all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
-           "against_exact", "window_truth", "recording_truth", "iter_recording_truth"]
+           "against_exact", "estimate_noise_hz", "window_truth", "recording_truth", "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,35 @@ def support_minimums(ctx: np.ndarray, windows: int, params: "TruthParams"
     return (poisson_minimum(n_other * lam, tail, params.support_min),
             poisson_minimum(n_other * lam / max(1, windows), tail,
                             params.own_min))
+
+
+def estimate_noise_hz(rec, width: int, height: int, span_us: int = 1_000_000,
+                      chunks=None) -> float:
+    """Background activity of a recording in Hz per pixel: :func:`noise_level` of the event
+    counts of its first ``span_us`` (or all of it, if shorter), over that span. Moving objects
+    and hot pixels fill few of the 16 x 16 blocks; a moving camera's scene fills many (then
+    the figure is the scene's event rate, not noise). ``chunks``: the event chunks to use
+    instead of ``rec.chunks()`` (what the detector sees, e.g. with noise added)."""
+    from evcollide.host.pipeline import frame_checked
+    counts = np.zeros(width * height, dtype=np.int64)
+    t0 = t_last = None
+    src = rec.chunks() if chunks is None else chunks
+    for ch in frame_checked(src, width, height, rec.where):
+        ev = ch.events
+        if ev.shape[0] == 0:
+            continue
+        if t0 is None:
+            t0 = int(ev["t"][0])
+        ev = ev[ev["t"] < t0 + int(span_us)]
+        if ev.shape[0]:
+            addr = ev["y"].astype(np.int64) * width + ev["x"].astype(np.int64)
+            counts += np.bincount(addr, minlength=width * height)
+            t_last = int(ev["t"][-1])
+        if ev.shape[0] < ch.events.shape[0]:
+            break
+    if t0 is None or t_last is None or t_last <= t0:
+        return 0.0
+    return noise_level(counts.reshape(height, width)) / ((t_last - t0) * 1e-6)
 
 
 def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:

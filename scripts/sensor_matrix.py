@@ -188,6 +188,11 @@ def main(argv=None) -> int:
                 r = run["recordings"][str(path)]
                 row[run["profile"]] = {k: r[k] for k in keys}
                 row.setdefault("notes", []).extend(run["notes"])
+            if scene == "walk_2hz":
+                d4 = evaluate(path, s, a.out / f"{s.name}_{scene}_k1.json",
+                              ("--profile", "default", "--no-support-auto"))
+                r = d4["runs"][0]["recordings"][str(path)]
+                row["default_k1"] = {k: r[k] for k in keys}
             if scene == "walk_bias":
                 d3 = evaluate(path, s, a.out / f"{s.name}_{scene}_raw.json",
                               ("--profile", "default", "--gyro-bias", "none"))

@@ -572,20 +572,38 @@ def test_position_at_end_figures_beside_the_union_ones(tmp_path, capsys):
     assert "P at end" in capsys.readouterr().out
 
 
-def test_noisy_recording_gets_the_support_note(tmp_path):
-    # a still scene at 2.5 Hz per pixel, written as a recording: evaluate estimates the noise
-    # from the event truth's blocks and points at --support 2; the presets' 0.1 Hz gets no note
+def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
+    # a still scene at 2.5 Hz per pixel, written as a recording: the default's run estimates
+    # the noise over the first second and uses k = 2 (a note says so); --no-support-auto keeps
+    # k = 1 and points at --support 2; the presets' 0.1 Hz changes nothing
     from evcollide.host.convert import format_event_lines
     from evcollide.host.scenarios import make_scene
-    notes = {}
+    paths = {}
     for rate in (0.1, 2.5):
-        path = tmp_path / f"noise_{rate}.txt"
-        path.write_bytes(format_event_lines(make_scene("static", noise_hz=rate, seed=4,
-                                                       duration_s=0.3).events()))
-        doc = _run(tmp_path, "--recording", str(path), "--format", "dissertation", "--frame",
-                   "240x180")
-        notes[rate] = [n for n in doc["runs"][0]["notes"] if "background activity" in n]
-    assert notes[0.1] == [], notes
-    assert len(notes[2.5]) == 1 and "--support 2" in notes[2.5][0], notes
-    est = float(notes[2.5][0].split("about ")[1].split(" Hz")[0])
-    assert 2.0 <= est <= 2.8, notes
+        paths[rate] = tmp_path / f"noise_{rate}.txt"
+        paths[rate].write_bytes(format_event_lines(make_scene(
+            "static", noise_hz=rate, seed=4, duration_s=0.3).events()))
+    args = ("--format", "dissertation", "--frame", "240x180")
+
+    def notes(rate, *extra):
+        doc = _run(tmp_path, "--recording", str(paths[rate]), *args, *extra)
+        return [n for n in doc["runs"][0]["notes"] if "activity" in n], \
+            doc["recordings"][str(paths[rate])]
+
+    quiet, _ = notes(0.1)
+    assert quiet == [], quiet
+    auto, rec = notes(2.5)
+    assert len(auto) == 1 and "support filter k = 2" in auto[0], auto
+    est = float(auto[0].split("about ")[1].split(" Hz")[0])
+    assert 2.0 <= est <= 2.8, auto
+    assert rec["false_alarm_rate"] == 0.0, rec
+    kept, rec1 = notes(2.5, "--no-support-auto")
+    assert len(kept) == 1 and "--support 2 holds 2-3 Hz" in kept[0], kept
+    assert rec1["false_alarm_rate"] > 0.5, rec1
+    given, _ = notes(2.5, "--support", "1")
+    assert "--support 2 holds" in given[0], given
+    # detect: the same choice, in its note and its JSON summary
+    js = tmp_path / "d.json"
+    assert main(["detect", str(paths[2.5]), *args, "--warp", "none", "--json", str(js)]) == 0
+    assert "support filter k = 2" in capsys.readouterr().err
+    assert json.loads(js.read_text())["summary"]["support"] == 2

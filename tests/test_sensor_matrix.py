@@ -1,7 +1,7 @@
 """The default profile on simulated static-camera recordings of sensors we do not hold, written
 in their own file formats (scripts/sensor_matrix.py, docs/evaluation.md "Sensors we do not
 have"): the real-data criterion of issue 3 on each format and frame size, the event truth
-against the scene's exact boxes, and the noise note."""
+against the scene's exact boxes, the support filter chosen from the noise, the gyro bias."""
 
 from __future__ import annotations
 
@@ -32,15 +32,13 @@ def test_sensor_matrix_formats_and_criterion(tmp_path):
         assert d["windows"] == 6 and d["windows_with_objects"] == 6, (where, d)
         assert s2["found"] >= 0.9 and s2["false_alarm_rate"] <= 0.05, (where, s2)
         assert r["dissertation"]["found"] == 0.0, (where, r["dissertation"])
+        assert d["found"] >= 0.9 and d["false_alarm_rate"] <= 0.05, (where, d)
         noisy = [n for n in r["notes"] if "background activity" in n]
         if scene == "walk":
-            assert d["found"] >= 0.9 and d["false_alarm_rate"] <= 0.05, (where, d)
             assert noisy == [], (where, noisy)
         else:
-            # 2 Hz per pixel: beyond the default's support filter, and the run says so
-            # (the dissertation's run, without a support filter, gets its own note)
-            assert any("k = 1 holds (about 1 Hz); --support 2" in n for n in noisy), \
-                (where, r["notes"])
+            # 2 Hz per pixel: beyond k = 1; the run estimates it and takes k = 2
+            assert any("support filter k = 2" in n for n in noisy), (where, r["notes"])
 
 
 def test_sensor_matrix_uncalibrated_gyro(tmp_path):
