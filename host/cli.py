@@ -248,8 +248,9 @@ def auto_support(args, params, rec, cam, noise_hz: float | None = None):
     """``(params, note)``: ``params`` with the support filter raised from 1 to 2 when the
     recording's background activity exceeds :data:`SUPPORT_AUTO_HZ` (``--support-auto``, on
     unless ``--support K`` was given; profiles without the filter, as ``dissertation``, keep
-    theirs), and not beyond :data:`SUPPORT_AUTO_MAX_HZ` (there the events are a scene). ``noise_hz``: the estimate if known (else
-    :func:`evcollide.host.realtruth.estimate_noise_hz` over the first second)."""
+    theirs), and not beyond :data:`SUPPORT_AUTO_MAX_HZ` (there the events are a scene).
+    ``noise_hz``: the estimate if known (else :func:`evcollide.host.realtruth.estimate_noise_hz`
+    over the first second)."""
     if not getattr(args, "support_auto", False) or getattr(args, "support", None) is not None \
             or params.support != 1:
         return params, None

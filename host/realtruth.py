@@ -19,8 +19,8 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
    window k, ``n`` pixels in the square) reaches with probability at most ``noise_tail``
    (1e-3; scaled by ``320 * 240 / (width * height)`` on larger frames, so that a frame holds
    as many chance passes at any size). Without noise they are 3 and 1; at 1 Hz per pixel
-   over 50 ms windows on 320 x 240, 12 and 7. The core test keeps the noise that a fast object's trail supports (its events of window
-   k-1 or k+1) out of the box.
+   over 50 ms windows on 320 x 240, 12 and 7. The core test keeps the noise that a fast
+   object's trail supports (its events of window k-1 or k+1) out of the box.
 3. **Objects**: supported pixels holding events of window k are linked when their Chebyshev
    distance is at most ``link_px`` (default ``max(3, round(0.03 * max(width, height)))``:
    7 px at 240 x 180, 10 px at 320 x 240, 19 px at 640 x 480); every linked group with at least
@@ -46,7 +46,8 @@ import numpy as np
 from evcollide.host.metrics import BoxT
 
 __all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
-           "against_exact", "estimate_noise_hz", "window_truth", "recording_truth", "iter_recording_truth"]
+           "against_exact", "estimate_noise_hz", "window_truth", "recording_truth",
+           "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
@@ -175,22 +176,17 @@ def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], width: int,
-                 height: int, params: TruthParams = TruthParams(),
-                 info: dict | None = None) -> list[BoxT]:
+                 height: int, params: TruthParams = TruthParams()) -> list[BoxT]:
     """The moving-object boxes of one window: ``window_events`` are its events,
     ``context_events`` the events of the neighbouring windows (not including the window's own).
     Boxes are (row_min, col_min, row_max, col_max), inclusive, in raster order of their first
-    pixel. ``info``, when given, receives ``noise`` (the noise level per pixel and window,
-    ``lambda / windows``), ``m_ctx`` and ``m_own``."""
+    pixel."""
     from scipy import ndimage
     own = _counts(window_events, width, height)
     ctx = own.copy()
     for e in context_events:
         ctx += _counts(e, width, height)
     m_ctx, m_own = support_minimums(ctx, 1 + len(context_events), params)
-    if info is not None:
-        info.update(noise=noise_level(ctx) / (1 + len(context_events)), m_ctx=m_ctx,
-                    m_own=m_own)
     r = params.support_radius
     sup = (own > 0) & ((_box_sum(ctx, r) - ctx) >= m_ctx)
     # pixels that also have window k's own support: they alone set the boxes
@@ -214,29 +210,20 @@ def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], wi
 
 
 def iter_recording_truth(windows, width: int, height: int,
-                         params: TruthParams = TruthParams(),
-                         noise: list | None = None) -> Iterator[list[BoxT]]:
+                         params: TruthParams = TruthParams()) -> Iterator[list[BoxT]]:
     """Truth boxes per window of an iterator of windows (objects with ``.events``, in order,
-    consecutive), one list per window; holds three windows of events at a time. ``noise``,
-    when given, receives each window's noise level (events per pixel and window)."""
+    consecutive), one list per window; holds three windows of events at a time."""
     buf: deque = deque()
     it = iter(windows)
     prev = None
-    info: dict | None = {} if noise is not None else None
-
-    def one(events, context):
-        boxes = window_truth(events, context, width, height, params, info)
-        if noise is not None:
-            noise.append(info["noise"])
-        return boxes
-
     for win in it:
         buf.append(win.events)
         if len(buf) == 2:
-            yield one(buf[0], [buf[1]] if prev is None else [prev, buf[1]])
+            yield window_truth(buf[0], [buf[1]] if prev is None else [prev, buf[1]], width,
+                               height, params)
             prev = buf.popleft()
     if buf:
-        yield one(buf[0], [] if prev is None else [prev])
+        yield window_truth(buf[0], [] if prev is None else [prev], width, height, params)
 
 
 def recording_truth(rec, window_us: int, width: int, height: int,

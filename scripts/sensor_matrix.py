@@ -8,12 +8,14 @@ pixels, file format), static-camera scenes at the scale that sensor sees them (a
 walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, the walker with
 1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, a faint one
 (clothes of low contrast against the background), and the walker with an uncalibrated gyro
-reading 2 deg/s at rest), rendered by ``evcollide.host.synth`` and written
-with faery (AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact
-truth, the gyro beside them as ``t_us gx gy gz`` text (``--imu``). Each file then goes through exactly what a user runs,
-``evcollide evaluate --recording FILE --profile default,dissertation``: the reader of its
-format, the event truth (``host/realtruth.py``) and the metrics. The scene's exact boxes are
-scored too (``exact``): they check the event truth at that sensor's scale.
+reading 2 deg/s at rest), rendered by ``evcollide.host.synth`` and written with faery
+(AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact truth, the
+gyro beside them as ``t_us gx gy gz`` text. Each file then goes through what a user runs,
+``evcollide evaluate --recording FILE --imu FILE.imu.txt --profile default,dissertation``:
+the reader of its format, the event truth (``host/realtruth.py``) and the metrics; the event
+truth is also scored against the scene's exact boxes (``event_truth_vs_exact``).
+Variants: ``walk_2hz`` also with ``--no-support-auto``, ``walk_bias`` with ``--gyro-bias
+none``, every scene with ``--support 2`` (``--support2``).
 
     python scripts/sensor_matrix.py [--sensor NAME ...] [--scene NAME ...] [--duration 1]
         [--seed 7] [--out DIR] [--json OUT] [--support2]
@@ -157,6 +159,11 @@ def event_truth_check(rec: SyntheticRecording, window_us: int) -> dict:
                               "recall")}
 
 
+def _figures(r: dict) -> dict:
+    return {k: r[k] for k in ("windows", "windows_with_objects", "found", "false_alarm_rate",
+                              "precision", "recall")}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sensor", action="append", choices=list(SENSORS))
@@ -182,27 +189,17 @@ def main(argv=None) -> int:
             t2 = time.perf_counter()
             row = {"sensor": s.name, "scene": scene, "file": str(path), "events": n,
                    "render_s": round(t1 - t0, 1), "evaluate_s": round(t2 - t1, 1)}
-            keys = ("windows", "windows_with_objects", "found", "false_alarm_rate",
-                    "precision", "recall")
             for run in doc["runs"]:
-                r = run["recordings"][str(path)]
-                row[run["profile"]] = {k: r[k] for k in keys}
+                row[run["profile"]] = _figures(run["recordings"][str(path)])
                 row.setdefault("notes", []).extend(run["notes"])
-            if scene == "walk_2hz":
-                d4 = evaluate(path, s, a.out / f"{s.name}_{scene}_k1.json",
-                              ("--profile", "default", "--no-support-auto"))
-                r = d4["runs"][0]["recordings"][str(path)]
-                row["default_k1"] = {k: r[k] for k in keys}
-            if scene == "walk_bias":
-                d3 = evaluate(path, s, a.out / f"{s.name}_{scene}_raw.json",
-                              ("--profile", "default", "--gyro-bias", "none"))
-                r = d3["runs"][0]["recordings"][str(path)]
-                row["default_raw_gyro"] = {k: r[k] for k in keys}
-            if a.support2:
-                d2 = evaluate(path, s, a.out / f"{s.name}_{scene}_s2.json",
-                              ("--profile", "default", "--support", "2"))
-                r = d2["runs"][0]["recordings"][str(path)]
-                row["default_support2"] = {k: r[k] for k in keys}
+            variants = {"walk_2hz": [("default_k1", ("--no-support-auto",))],
+                        "walk_bias": [("default_raw_gyro", ("--gyro-bias", "none"))]}
+            todo = variants.get(scene, []) + ([("default_support2", ("--support", "2"))]
+                                              if a.support2 else [])
+            for key, extra in todo:
+                d = evaluate(path, s, a.out / f"{s.name}_{scene}_{key}.json",
+                             ("--profile", "default", *extra))
+                row[key] = _figures(d["runs"][0]["recordings"][str(path)])
             w_us = int(doc["runs"][0]["params"]["window_us"])
             row["event_truth_vs_exact"] = event_truth_check(rec, w_us)
             rows.append(row)
