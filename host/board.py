@@ -557,7 +557,7 @@ def configure_parser(p) -> None:
     p.add_argument("--preset", default=None, help="the bitstream's preset (davis240, ...); "
                    "default: the frame of --frame or the recording")
     _add_input_options(p)
-    _add_algorithm_options(p)
+    _add_algorithm_options(p, support_auto=False)
     p.add_argument("--ahead", type=int, default=COEFF_AHEAD,
                    help=f"coefficient sets kept ahead of the board ({COEFF_AHEAD})")
     p.add_argument("--json", default=None, help="write detections per window")

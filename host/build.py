@@ -92,6 +92,9 @@ def configure_parser(p) -> None:
     p.add_argument("--preset", default="davis240", help=f"one of {', '.join(BUILD_PRESETS)}")
     p.add_argument("--profile", default="default", help="profile whose options it implements")
     p.add_argument("--window-ms", type=float, default=None, help="window length (10 ms)")
+    p.add_argument("--support", type=int, default=None, metavar="K",
+                   help="support filter k (0..4) instead of the profile's (2 for a sensor "
+                        "with more than about 1 Hz per pixel of background activity)")
     p.add_argument("--intrinsics", default=None,
                    help="fx,fy,cx,cy: build for this camera's principal point")
     p.add_argument("--baud", type=int, default=3_000_000, help="host link baud rate")
@@ -115,7 +118,10 @@ def _params_from(args):
         if not 100 <= window_us <= 10_000_000:
             raise InputError.option("--window-ms", f"must be in 0.1..10000, not "
                                     f"{args.window_ms}")
-    return profile(args.profile, window_us=window_us)
+    support = getattr(args, "support", None)
+    if support is not None and not 0 <= support <= 4:
+        raise InputError.option("--support", f"must be in 0..4, not {support}")
+    return profile(args.profile, window_us=window_us, support=support)
 
 
 def _toolchain_env() -> dict:

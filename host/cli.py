@@ -75,7 +75,9 @@ def _add_input_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame", default=None, help="sensor size WxH")
 
 
-def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
+def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True) -> None:
+    """The algorithm options; ``support_auto``: also ``--support-auto`` (detect and evaluate,
+    where the host chooses k; not ``run``, whose k is the bitstream's)."""
     g = p.add_argument_group("algorithm")
     g.add_argument("--profile", default="default", help=f"one of {', '.join(PROFILES)}")
     g.add_argument("--window-ms", type=float, default=None, help="window length (10 ms)")
@@ -98,10 +100,12 @@ def _add_algorithm_options(p: argparse.ArgumentParser) -> None:
                    help="support filter before the morphology: keep a mask pixel only when K "
                         "of its 4 neighbours before it in raster order (W, NW, N, NE) are set "
                         "(0: off; the default profile's 1)")
-    g.add_argument("--support-auto", action=argparse.BooleanOptionalAction, default=True,
-                   help="recordings: a run with the support filter (k = 1) uses k = 2 when "
-                        "the recording's background activity, estimated over its first "
-                        "second, exceeds 1.2 Hz per pixel (default on; off with --support K)")
+    if support_auto:
+        g.add_argument("--support-auto", action=argparse.BooleanOptionalAction, default=True,
+                       help="recordings: a run with the support filter (k = 1) uses k = 2 when "
+                            "the recording's background activity, estimated over its "
+                            "first second, exceeds 1.2 Hz per pixel (default on; off with "
+                            "--support K)")
     g.add_argument("--binning", type=int, default=None, help="1, 2, 4 or 8")
     g.add_argument("--warp", default="pinhole", help=f"one of {', '.join(WARPS)}")
     g.add_argument("--engine", default="float", help="float, golden or rtl")

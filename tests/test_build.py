@@ -140,3 +140,18 @@ def test_build_davis240_bitstream(tmp_path, request):
         f"pipeline clock {rep['fmax_mhz']['sync']} MHz < 100 MHz; critical path: "
         f"{rep.get('critical_paths', {}).get('sync', [])[:12]}")
     assert rep["fmax_mhz"]["word"] >= 50.0
+
+
+def test_support_option_builds_another_filter(tmp_path):
+    # --support K elaborates the support filter with k = K (a bitstream for a noisy sensor);
+    # the plan's netlist differs from the profile's k = 1 only there
+    ils = {}
+    for k in (None, 2):
+        out = tmp_path / f"k{k}"
+        argv = ["--preset", "davis240", "--dry-run", "--build-dir", str(out)]
+        assert run_build(_args(*argv, *(["--support", str(k)] if k else []))) == 0
+        ils[k] = [ln for ln in (out / "evcollide_davis240.il").read_text().splitlines()
+                  if "attribute \\src" not in ln]
+    assert ils[None] != ils[2]
+    with pytest.raises(InputError, match="option --support: must be in 0..4, not 5"):
+        run_build(_args("--support", "5", "--dry-run", "--build-dir", str(tmp_path / "x")))
