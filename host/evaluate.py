@@ -178,6 +178,8 @@ class Run:
     warp: str
     presets: dict = field(default_factory=dict)
     recordings: dict = field(default_factory=dict)
+    #: per recording: the support filter k it ran with and its noise estimate (Hz per pixel)
+    recording_info: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     modes: object = None            # host.adaptive.MotionModes of --motion-profile, or None
     presets_end: dict = field(default_factory=dict)   # P / R against the position at the end
@@ -620,6 +622,8 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 if bar is not None:
                     bar.close()
             r.recordings[str(path)] = (warp, t)
+            r.recording_info[str(path)] = {"support": int(params.support),
+                                           "noise_hz": round(float(noise_hz), 3)}
 
 
 # ----------------------------------------------------------------------------- output
@@ -737,7 +741,8 @@ def _run_doc(r: Run) -> dict:
             "position_at_end": end,
             "overall": r.overall().summary() if r.presets else None,
             "presets": {n: t.summary() for n, t in r.presets.items()},
-            "recordings": {p: dict(t.summary(), warp=w) for p, (w, t) in r.recordings.items()},
+            "recordings": {p: dict(t.summary(), warp=w, **r.recording_info.get(p, {}))
+                           for p, (w, t) in r.recordings.items()},
             "notes": list(r.notes)}
 
 
@@ -888,7 +893,7 @@ def run_evaluate(args) -> int:
                "profile": first.profile, "warp": first.warp,
                "overall": first.overall().summary() if first.presets else None,
                "presets": {n: t.summary() for n, t in first.presets.items()},
-               "recordings": {p: dict(t.summary(), warp=w)
+               "recordings": {p: dict(t.summary(), warp=w, **first.recording_info.get(p, {}))
                               for p, (w, t) in first.recordings.items()},
                "runs": [_run_doc(r) for r in runs], "seconds": round(elapsed, 2)}
         if sweeps is not None:

@@ -596,10 +596,11 @@ def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
     assert len(auto) == 1 and "support filter k = 2" in auto[0], auto
     est = float(auto[0].split("about ")[1].split(" Hz")[0])
     assert 2.0 <= est <= 2.8, auto
-    assert rec["false_alarm_rate"] == 0.0, rec
+    assert rec["false_alarm_rate"] == 0.0 and rec["support"] == 2, rec
+    assert rec["noise_hz"] == pytest.approx(est, abs=0.05), rec
     kept, rec1 = notes(2.5, "--no-support-auto")
     assert len(kept) == 1 and "--support 2 holds 2-3 Hz" in kept[0], kept
-    assert rec1["false_alarm_rate"] > 0.5, rec1
+    assert rec1["false_alarm_rate"] > 0.5 and rec1["support"] == 1, rec1
     given, _ = notes(2.5, "--support", "1")
     assert "--support 2 holds" in given[0], given
     # detect: the same choice, in its note and its JSON summary
