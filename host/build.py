@@ -118,10 +118,8 @@ def _params_from(args):
         if not 100 <= window_us <= 10_000_000:
             raise InputError.option("--window-ms", f"must be in 0.1..10000, not "
                                     f"{args.window_ms}")
-    support = getattr(args, "support", None)
-    if support is not None and not 0 <= support <= 4:
-        raise InputError.option("--support", f"must be in 0..4, not {support}")
-    return profile(args.profile, window_us=window_us, support=support)
+    from evcollide.host.cli import support_option
+    return profile(args.profile, window_us=window_us, support=support_option(args))
 
 
 def _toolchain_env() -> dict:

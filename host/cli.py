@@ -113,6 +113,14 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                    help="fast (exact DBSCAN fast path), sklearn, optics, meanshift or kmeans")
 
 
+def support_option(args) -> int | None:
+    """``--support K`` checked (0..4), or None when not given (detect, evaluate, build)."""
+    support = getattr(args, "support", None)
+    if support is not None and not 0 <= support <= 4:
+        raise InputError.option("--support", f"must be in 0..4, not {support}")
+    return support
+
+
 def _params(args):
     if args.profile not in PROFILES:
         raise InputError.option("--profile", f"must be one of {', '.join(PROFILES)}, not "
@@ -138,9 +146,7 @@ def _params(args):
         raise InputError.option("--binning", f"must be 1, 2, 4 or 8, not {args.binning}")
     if args.count_min is not None and args.count_min < 1:
         raise InputError.option("--count-min", f"must be >= 1, not {args.count_min}")
-    support = getattr(args, "support", None)
-    if support is not None and not 0 <= support <= 4:
-        raise InputError.option("--support", f"must be in 0..4, not {support}")
+    support = support_option(args)
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
                      morphology=args.morphology, binning=args.binning, support=support)

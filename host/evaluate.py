@@ -42,9 +42,6 @@ ALL_WARPS = ("pinhole", "seed", "none")
 #: Sweeps of ``--plot``: peak rotation rates (deg/s) and noise rates (Hz per pixel).
 ROTATION_SWEEP_DPS = (0.0, 1.0, 2.0, 5.0, 10.0, 30.0, 100.0, 300.0)
 NOISE_SWEEP_HZ = (0.0, 0.1, 0.3, 0.5, 1.0, 3.0, 10.0, 30.0)
-#: Recordings whose noise estimate (first second) exceeds this (Hz per pixel) and whose run
-#: keeps k < 2 get a note on the support filter (docs/evaluation.md, "Sensors we do not have").
-NOISE_NOTE_HZ = 1.2
 
 
 # ----------------------------------------------------------------------------- options
@@ -552,7 +549,7 @@ def _recording_setup(path: str, run: Run, args):
 
 def _evaluate_recordings(runs, args, show_bar: bool) -> None:
     from evcollide.host.pipeline import frame_checked
-    from evcollide.host.cli import SUPPORT_AUTO_MAX_HZ, auto_support
+    from evcollide.host.cli import SUPPORT_AUTO_HZ, SUPPORT_AUTO_MAX_HZ, auto_support
     from evcollide.host.realtruth import estimate_noise_hz, iter_recording_truth
     from evcollide.host.windows import iter_windows
     for path in args.recording or ():
@@ -594,7 +591,8 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                                                    args.add_noise_hz, seed=0)
                 noise_hz = estimate_noise_hz(rec, cam.width, cam.height, chunks=seen)
             params, note = auto_support(args, params, rec, cam, noise_hz)
-            if note is None and NOISE_NOTE_HZ < noise_hz <= SUPPORT_AUTO_MAX_HZ \
+            # a run that keeps k < 2 on a noisy recording is told what would hold it
+            if note is None and SUPPORT_AUTO_HZ < noise_hz <= SUPPORT_AUTO_MAX_HZ \
                     and params.support < 2:
                 held = ("more than the support filter k = 1 holds (about 1 Hz)"
                         if params.support == 1 else "and this run has no support filter "

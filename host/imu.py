@@ -176,8 +176,9 @@ def still_bias(imu: Imu, span_us: int = STILL_SPAN_US, block_us: int = STILL_BLO
                      axis=1)
     spread = float((means.max(axis=0) - means.min(axis=0)).max())
     if spread > max_spread:
-        return BiasEstimate(None, f"the IMU moves in its first {span_s:.2f} s (20 ms means "
-                                  f"spread {spread:.3f} rad/s > {max_spread:g}): raw gyro kept")
+        return BiasEstimate(None, f"the IMU moves in its first {span_s:.2f} s "
+                                  f"({block_us / 1000:g} ms means spread {spread:.3f} rad/s > "
+                                  f"{max_spread:g}): raw gyro kept")
     b = np.median(g[sel], axis=0)
     if float(np.linalg.norm(b)) > max_bias:
         return BiasEstimate(None, f"the IMU reads a steady {np.linalg.norm(b):.3f} rad/s in its "

@@ -57,14 +57,14 @@ class TruthParams:
     own_min: int = 1
     noise_adaptive: bool = True
     noise_tail: float = 1e-3
+    link_px: int | None = None
+    min_events: int = 20
+    min_extent: int = 5
 
     def tail(self, pixels: int) -> float:
         """The per-pixel tail for a frame of ``pixels``: ``noise_tail`` up to 320 x 240,
         scaled down with the area beyond it (as many chance passes per frame at 1280 x 720)."""
         return float(self.noise_tail) * min(1.0, 76_800 / max(1, int(pixels)))
-    link_px: int | None = None
-    min_events: int = 20
-    min_extent: int = 5
 
     def link(self, width: int, height: int) -> int:
         if self.link_px is not None:
@@ -147,7 +147,7 @@ def estimate_noise_hz(rec, width: int, height: int, span_us: int = 1_000_000,
     the figure is the scene's event rate, not noise). ``chunks``: the event chunks to use
     instead of ``rec.chunks()`` (what the detector sees, e.g. with noise added)."""
     from evcollide.host.pipeline import frame_checked
-    counts = np.zeros(width * height, dtype=np.int64)
+    counts = np.zeros((height, width), dtype=np.int64)
     t0 = t_last = None
     src = rec.chunks() if chunks is None else chunks
     for ch in frame_checked(src, width, height, rec.where):
@@ -158,14 +158,13 @@ def estimate_noise_hz(rec, width: int, height: int, span_us: int = 1_000_000,
             t0 = int(ev["t"][0])
         ev = ev[ev["t"] < t0 + int(span_us)]
         if ev.shape[0]:
-            addr = ev["y"].astype(np.int64) * width + ev["x"].astype(np.int64)
-            counts += np.bincount(addr, minlength=width * height)
+            counts += _counts(ev, width, height)
             t_last = int(ev["t"][-1])
         if ev.shape[0] < ch.events.shape[0]:
             break
     if t0 is None or t_last is None or t_last <= t0:
         return 0.0
-    return noise_level(counts.reshape(height, width)) / ((t_last - t0) * 1e-6)
+    return noise_level(counts) / ((t_last - t0) * 1e-6)
 
 
 def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
