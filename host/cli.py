@@ -17,6 +17,7 @@ from evcollide.golden.params import (MORPHOLOGIES, PROFILES, SCORES, WARP_REFERE
                                      profile)
 from evcollide.golden.types import Camera
 from evcollide.host.errors import InputError, write_json
+from evcollide.host.readers import FORMATS
 
 __all__ = ["main", "build_parser"]
 
@@ -61,7 +62,9 @@ def _positive(name: str, value: float) -> float:
 
 def _add_input_options(p: argparse.ArgumentParser) -> None:
     """A recording's format, IMU and camera options (detect, evaluate, cosim, run)."""
-    p.add_argument("--format", default=None, help="dissertation, rpg, aedat4, evt2, evt3")
+    p.add_argument("--format", default=None, help=", ".join(FORMATS) + " (default: from the "
+                                                  "content)")
+    p.add_argument("--topic", default=None, help="a ROS bag's event topic (default: its first)")
     p.add_argument("--imu", default=None, help="IMU file (t_us gx gy gz, or RPG imu.txt)")
     p.add_argument("--imu-offset-us", type=int, default=0, help="added to IMU timestamps")
     p.add_argument("--imu-mode", default="offline", help="offline or causal")
@@ -189,7 +192,7 @@ def _open(args):
     path = Path(args.recording)
     if not path.exists():
         raise InputError(f"{path}: no such file or directory")
-    return open_recording(path, args.format)
+    return open_recording(path, args.format, args.topic)
 
 
 def _camera(args, rec) -> Camera:
@@ -484,7 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("recording")
     c.add_argument("out")
     c.add_argument("--imu-out", default=None)
-    c.add_argument("--format", default=None)
+    c.add_argument("--format", default=None, help=", ".join(FORMATS))
+    c.add_argument("--topic", default=None, help="a ROS bag's event topic (default: its first)")
     c.set_defaults(func=cmd_convert)
 
     m = sub.add_parser("demo", help="the built-in synthetic scene through the pipeline")

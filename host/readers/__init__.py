@@ -26,6 +26,7 @@ from evcollide.host.readers.evt import (
     DecodeCounters, Evt2State, Evt3State, RawRecording, decode_evt2, decode_evt3,
     read_raw_header,
 )
+from evcollide.host.readers.rosbag import ROSBAG1_MAGIC, RosbagRecording, is_rosbag
 from evcollide.host.readers.text import (
     RpgFolderRecording, TextRecording, read_calib, read_imu_text, sniff_text,
 )
@@ -35,9 +36,10 @@ __all__ = [
     "Recording", "EventChunk", "DEFAULT_CHUNK_EVENTS",
     "TextRecording", "RpgFolderRecording", "Aedat4Recording", "RawRecording",
     "decode_evt2", "decode_evt3", "Evt2State", "Evt3State", "DecodeCounters",
+    "RosbagRecording",
 ]
 
-FORMATS = ("dissertation", "rpg", "aedat4", "evt2", "evt3")
+FORMATS = ("dissertation", "rpg", "aedat4", "evt2", "evt3", "rosbag")
 
 
 def detect_format(path: str | Path) -> str:
@@ -47,7 +49,9 @@ def detect_format(path: str | Path) -> str:
     if path.is_dir():
         if (path / "events.txt").is_file():
             return "rpg"
-        raise InputError(f"{path}: folder has no events.txt")
+        if is_rosbag(path):
+            return "rosbag"
+        raise InputError(f"{path}: folder has no events.txt (RPG) or metadata.yaml (ROS 2 bag)")
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with open(path, "rb") as f:
@@ -56,6 +60,8 @@ def detect_format(path: str | Path) -> str:
         raise InputError(f"{path}: file is empty")
     if head.startswith(AEDAT4_MAGIC[:12]):
         return "aedat4"
+    if head.startswith(ROSBAG1_MAGIC[:len(head)]) and is_rosbag(path):
+        return "rosbag"
     if head.startswith(b"%"):
         hdr = read_raw_header(path)
         if hdr.format is None:
@@ -75,8 +81,8 @@ def detect_format(path: str | Path) -> str:
                                         f"{' '.join(t.decode('latin-1') for t in tokens)!r}")
     if tokens == [] and _is_text(path):
         raise InputError(f"{path}: no events (only comments and blank lines)")
-    raise InputError(f"{path}: unknown format (not AEDAT4, RAW with a '%' header, or text "
-                     f"'t x y p'); formats: {', '.join(FORMATS)}")
+    raise InputError(f"{path}: unknown format (not AEDAT4, RAW with a '%' header, a ROS bag, "
+                     f"or text 't x y p'); formats: {', '.join(FORMATS)}")
 
 
 def _is_text(path: Path) -> bool:
@@ -85,8 +91,10 @@ def _is_text(path: Path) -> bool:
     return b"\0" not in head and all(c >= 0x20 or c in (9, 10, 13) for c in head)
 
 
-def open_recording(path: str | Path, fmt: str | None = None) -> Recording:
-    """Open a recording; ``fmt`` (one of :data:`FORMATS`) overrides detection.
+def open_recording(path: str | Path, fmt: str | None = None, topic: str | None = None
+                   ) -> Recording:
+    """Open a recording; ``fmt`` (one of :data:`FORMATS`) overrides detection; ``topic``:
+    the event topic of a ROS bag (default: its first event topic).
 
     Returns a :class:`Recording` whose ``chunks()`` streams the events in file order. Frame
     size from the file where it states one (AEDAT4, RAW header), else None. Raises InputError
@@ -95,15 +103,25 @@ def open_recording(path: str | Path, fmt: str | None = None) -> Recording:
     if fmt is not None and fmt not in FORMATS:
         raise InputError.option("--format", f"must be one of {', '.join(FORMATS)}, "
                                             f"not {fmt!r}")
+    if topic is not None and fmt not in (None, "rosbag"):
+        raise InputError.option("--topic", f"names a ROS bag topic; {fmt!r} has none")
     if path.is_dir():
+        if fmt == "rosbag" or (fmt is None and is_rosbag(path)
+                               and not (path / "events.txt").is_file()):
+            return RosbagRecording(path, topic)
         if fmt not in (None, "rpg", "dissertation"):
-            raise InputError(f"{path}: a folder is read as an RPG folder, not {fmt!r}")
+            raise InputError(f"{path}: a folder is read as an RPG folder or a ROS 2 bag, "
+                             f"not {fmt!r}")
         return RpgFolderRecording(path, fmt)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     if path.stat().st_size == 0:
         raise InputError(f"{path}: file is empty")
     fmt = fmt or detect_format(path)
+    if topic is not None and fmt != "rosbag":
+        raise InputError.option("--topic", f"names a ROS bag topic; {path} is {fmt}")
+    if fmt == "rosbag":
+        return RosbagRecording(path, topic)
     if fmt == "aedat4":
         return Aedat4Recording(path)
     if fmt in ("evt2", "evt3"):
@@ -121,6 +139,11 @@ def read_imu(path: str | Path, fmt: str | None = None, time_offset_us: int = 0) 
     path = Path(path)
     if int(time_offset_us) != time_offset_us:
         raise InputError.option("time_offset_us", f"must be an integer, not {time_offset_us!r}")
+    if fmt == "rosbag" or (fmt is None and is_rosbag(path)):
+        imu = RosbagRecording(path).imu()
+        if imu is None:
+            raise InputError(f"{path}: ROS bag has no sensor_msgs/Imu topic")
+        return _offset(imu, time_offset_us)
     if path.is_dir():
         path = path / "imu.txt"
     if not path.is_file():
@@ -133,8 +156,11 @@ def read_imu(path: str | Path, fmt: str | None = None, time_offset_us: int = 0) 
         imu = Aedat4Recording(path).imu()
         if imu is None:
             raise InputError(f"{path}: AEDAT4 file has no IMU stream")
-        if time_offset_us:
-            imu = Imu(imu.t_us + int(time_offset_us), imu.gyro, imu.accel, imu.origin,
-                      imu.source)
-        return imu
+        return _offset(imu, time_offset_us)
     return read_imu_text(path, fmt, time_offset_us)
+
+
+def _offset(imu: Imu, time_offset_us: int) -> Imu:
+    if not time_offset_us:
+        return imu
+    return Imu(imu.t_us + int(time_offset_us), imu.gyro, imu.accel, imu.origin, imu.source)

@@ -1,0 +1,324 @@
+"""ROS bags (ROS 1 ``.bag`` files and ROS 2 bag folders) through the ``rosbags`` package.
+
+Event cameras on robots are recorded with their ROS drivers, and most public event datasets
+with an IMU are ROS bags: the DAVIS driver of ``rpg_dvs_ros`` (``dvs_msgs/EventArray``,
+``sensor_msgs/Imu``, ``sensor_msgs/CameraInfo``), among them the Extreme Event Dataset of
+Mitrokhin et al. 2018 whose DAVIS240B quadrotor sequences the dissertation starts from (section
+4.1.2), and Prophesee's ROS driver (``prophesee_event_msgs/EventArray``, the same layout).
+
+* **Events**: one topic of type ``dvs_msgs/EventArray`` or ``prophesee_event_msgs/EventArray``
+  (``topic=`` chooses; by default the only one, or the first in name order when the bag holds
+  several, e.g. a stereo rig's left camera). Each message is ``Header header, uint32 height,
+  uint32 width, Event[] events`` with ``Event = uint16 x, uint16 y, time ts, bool polarity``;
+  ``t`` = ``ts.sec * 1e6 + ts.nsec // 1000`` (integer microseconds on the ROS clock, not
+  shifted; DAVIS drivers stamp whole microseconds, so nothing is lost), ``x`` column, ``y``
+  row, polarity true -> 1. ROS 1 messages are decoded with NumPy from their serialised bytes
+  (13 packed bytes an event: about 100 times faster than deserialising objects); the message
+  length is checked against its event count, so a different ``Event`` layout is an error, not
+  garbage. ROS 2 messages (CDR, with alignment padding) go through ``rosbags``' deserialiser.
+  Events come in bag order (message receive time); the windowing layer sorts slight disorder.
+* **Origin** of an event: its 0-based index among the topic's events (``file: event N``).
+* **Frame size**: the first event message with non-zero ``width`` and ``height``, else the
+  first ``sensor_msgs/CameraInfo``.
+* **IMU** (``imu()``): the first ``sensor_msgs/Imu`` topic (one whose name holds ``imu``
+  first): ``header.stamp`` in microseconds (nanoseconds rounded down), ``angular_velocity`` in
+  rad/s as stored (the IMU's own frame), ``linear_acceleration`` converted from m/s^2 to g
+  (the unit of the AEDAT4 reader's accelerometer).
+* **Camera** (``camera()``): the first ``sensor_msgs/CameraInfo``: width, height, ``K``'s fx,
+  fy, cx, cy, and ``D`` as the distortion when the model is ``plumb_bob`` (k1 k2 p1 p2 k3, the
+  order of RPG's calib.txt). Without CameraInfo, the frame size alone.
+
+Bad input (a truncated or corrupt bag, no event topic, a message whose length does not match
+its events): :class:`~evcollide.host.errors.InputError` naming the bag, and the topic and
+message where it lies, after the events before it have been yielded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from evcollide.golden.types import EVENT_DTYPE, Camera, Imu
+from evcollide.host.errors import InputError
+from evcollide.host.readers.base import DEFAULT_CHUNK_EVENTS, EventChunk, Recording
+
+__all__ = ["ROSBAG1_MAGIC", "EVENT_MSGTYPES", "RosbagRecording", "is_rosbag"]
+
+ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+#: Event message types read (both ``Header, height, width, Event[]`` with the same Event).
+EVENT_MSGTYPES = ("dvs_msgs/msg/EventArray", "prophesee_event_msgs/msg/EventArray")
+IMU_MSGTYPE = "sensor_msgs/msg/Imu"
+CAMINFO_MSGTYPE = "sensor_msgs/msg/CameraInfo"
+STANDARD_GRAVITY = 9.80665
+
+# A ROS 1 dvs_msgs/Event as serialised: packed little-endian, 13 bytes.
+_ROS1_EVENT = np.dtype([("x", "<u2"), ("y", "<u2"), ("sec", "<u4"), ("nsec", "<u4"),
+                        ("p", "u1")])
+
+# Definitions registered for ROS 2 bags, whose standard type store lacks the event packages.
+_EVENT_MSG = "uint16 x\nuint16 y\nbuiltin_interfaces/Time ts\nbool polarity\n"
+_ARRAY_MSG = "std_msgs/Header header\nuint32 height\nuint32 width\n{pkg}/Event[] events\n"
+
+
+def is_rosbag(path: str | Path) -> bool:
+    """A ROS 1 bag file (its ``#ROSBAG V2.0`` magic) or a ROS 2 bag folder (``metadata.yaml``)."""
+    path = Path(path)
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(ROSBAG1_MAGIC)) == ROSBAG1_MAGIC
+    except OSError:
+        return False
+
+
+def _us(sec, nsec) -> np.ndarray:
+    return np.asarray(sec, dtype=np.int64) * 1_000_000 + np.asarray(nsec, dtype=np.int64) // 1000
+
+
+class RosbagRecording(Recording):
+    """A ROS 1 bag file or ROS 2 bag folder (see the module docstring). ``topic``: the event
+    topic to read (default: the only one, else the first in name order)."""
+
+    format = "rosbag"
+    origin_kind = "event"
+
+    def __init__(self, path: str | Path, topic: str | None = None):
+        super().__init__(path)
+        self.ros2 = self.path.is_dir()
+        if not is_rosbag(self.path):
+            raise InputError(f"{self.path}: not a ROS bag (no '#ROSBAG V2.0' magic, no "
+                             f"metadata.yaml)")
+        with self._reader() as r:
+            conns = list(r.connections)
+        self.topics = {c.topic: c.msgtype for c in conns}
+        events = sorted({c.topic for c in conns if c.msgtype in EVENT_MSGTYPES})
+        if topic is not None:
+            if topic not in self.topics:
+                raise InputError(f"{self.path}: no topic {topic!r}; topics: "
+                                 f"{self._topic_list()}")
+            if self.topics[topic] not in EVENT_MSGTYPES:
+                raise InputError(f"{self.path}: topic {topic!r} is {self.topics[topic]}, not "
+                                 f"an event array ({', '.join(EVENT_MSGTYPES)})")
+            self.topic = topic
+        elif events:
+            self.topic = events[0]
+        else:
+            raise InputError(f"{self.path}: no event topic ({', '.join(EVENT_MSGTYPES)}); "
+                             f"topics: {self._topic_list()}")
+        self.event_topics = events
+        self._imu: Imu | None = None
+        self._camera_info = None
+        self._typestore = None
+        self.width, self.height = self._frame_size()
+
+    # ------------------------------------------------------------------ rosbags plumbing
+
+    def _topic_list(self) -> str:
+        return ", ".join(f"{t} ({m})" for t, m in sorted(self.topics.items())) or "none"
+
+    def _reader(self):
+        """An open-able rosbags reader of the bag; its errors become InputError."""
+        from rosbags.rosbag1 import Reader as Reader1
+        from rosbags.rosbag2 import Reader as Reader2
+        try:
+            return _Guarded(self.path, Reader2(self.path) if self.ros2 else Reader1(self.path))
+        except Exception as e:                 # rosbags' ReaderError and friends
+            raise InputError(f"{self.path}: cannot read ROS bag ({_reason(e)})") from None
+
+    def _store(self):
+        """The type store for deserialising (standard ROS types plus the event packages)."""
+        if self._typestore is None:
+            from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+            store = get_typestore(Stores.ROS2_HUMBLE if self.ros2 else Stores.ROS1_NOETIC)
+            add = {}
+            for mt in EVENT_MSGTYPES:
+                pkg = mt.split("/")[0]
+                add.update(get_types_from_msg(_EVENT_MSG, f"{pkg}/msg/Event"))
+                add.update(get_types_from_msg(_ARRAY_MSG.format(pkg=pkg), mt))
+            store.register(add)
+            self._typestore = store
+        return self._typestore
+
+    def _deserialize(self, raw: bytes, msgtype: str):
+        store = self._store()
+        return (store.deserialize_cdr(raw, msgtype) if self.ros2
+                else store.deserialize_ros1(raw, msgtype))
+
+    def _messages(self, topic: str) -> Iterator[tuple[int, bytes]]:
+        """``(index, raw bytes)`` of the topic's messages in bag order."""
+        with self._reader() as r:
+            conns = [c for c in r.connections if c.topic == topic]
+            it = r.messages(connections=conns)
+            index = 0
+            while True:
+                try:
+                    _, _, raw = next(it)
+                except StopIteration:
+                    return
+                except Exception as e:
+                    raise InputError(f"{self.path}: {topic} message {index}: cannot read "
+                                     f"({_reason(e)})") from None
+                yield index, raw
+                index += 1
+
+    # ------------------------------------------------------------------ events
+
+    def _decode_ros1(self, raw: bytes, index: int) -> tuple[np.ndarray, int, int]:
+        """Events, height and width of one serialised ROS 1 event array."""
+        where = f"{self.path}: {self.topic} message {index}"
+        try:
+            frame_len = int(np.frombuffer(raw, "<u4", 1, 12)[0])
+            off = 16 + frame_len
+            height, width, n = (int(v) for v in np.frombuffer(raw, "<u4", 3, off))
+        except ValueError:
+            raise InputError(f"{where}: truncated event array ({len(raw)} bytes)") from None
+        off += 12
+        if len(raw) != off + n * _ROS1_EVENT.itemsize:
+            raise InputError(f"{where}: {len(raw)} bytes do not hold {n} events of "
+                             f"{_ROS1_EVENT.itemsize} bytes (not a dvs_msgs/Event array)")
+        a = np.frombuffer(raw, _ROS1_EVENT, n, off)
+        ev = np.empty(n, dtype=EVENT_DTYPE)
+        ev["t"] = _us(a["sec"], a["nsec"])
+        ev["x"] = a["x"]
+        ev["y"] = a["y"]
+        ev["p"] = a["p"] != 0
+        return ev, height, width
+
+    def _decode_ros2(self, raw: bytes, index: int) -> tuple[np.ndarray, int, int]:
+        try:
+            m = self._deserialize(raw, self.topics[self.topic])
+        except Exception as e:
+            raise InputError(f"{self.path}: {self.topic} message {index}: cannot decode "
+                             f"({_reason(e)})") from None
+        es = m.events
+        ev = np.empty(len(es), dtype=EVENT_DTYPE)
+        ev["t"] = _us([e.ts.sec for e in es], [e.ts.nanosec for e in es])
+        ev["x"] = [e.x for e in es]
+        ev["y"] = [e.y for e in es]
+        ev["p"] = [bool(e.polarity) for e in es]
+        return ev, int(m.height), int(m.width)
+
+    def _arrays(self) -> Iterator[tuple[np.ndarray, int, int]]:
+        decode = self._decode_ros2 if self.ros2 else self._decode_ros1
+        for index, raw in self._messages(self.topic):
+            yield decode(raw, index)
+
+    def chunks(self, chunk_events: int = DEFAULT_CHUNK_EVENTS) -> Iterator[EventChunk]:
+        n = int(chunk_events)
+        if n <= 0:
+            raise ValueError(f"chunk_events must be positive, not {chunk_events!r}")
+        pend: list[np.ndarray] = []
+        have = 0
+        done = 0
+        for ev, _, _ in self._arrays():
+            pend.append(ev)
+            have += ev.shape[0]
+            while have >= n:
+                cat = np.concatenate(pend) if len(pend) > 1 else pend[0]
+                out, rest = cat[:n], cat[n:]
+                yield EventChunk(out, np.arange(done, done + n, dtype=np.int64))
+                done += n
+                pend, have = ([rest] if rest.shape[0] else []), rest.shape[0]
+        if have:
+            cat = np.concatenate(pend)
+            yield EventChunk(cat, np.arange(done, done + have, dtype=np.int64))
+
+    def where(self, origin: int) -> str:
+        return f"{self.path}: {self.topic} event {int(origin)}"
+
+    # ------------------------------------------------------------------ frame, IMU, camera
+
+    def _frame_size(self) -> tuple[int | None, int | None]:
+        for ev, h, w in self._arrays():
+            if h > 0 and w > 0:
+                return w, h
+            break
+        info = self._info()
+        if info is not None:
+            return int(info.width), int(info.height)
+        return None, None
+
+    def _first_of(self, msgtype: str, prefer: str) -> str | None:
+        topics = sorted(t for t, m in self.topics.items() if m == msgtype)
+        topics.sort(key=lambda t: prefer not in t.lower())
+        return topics[0] if topics else None
+
+    def _info(self):
+        if self._camera_info is None:
+            topic = self._first_of(CAMINFO_MSGTYPE, "camera_info")
+            if topic is None:
+                return None
+            for index, raw in self._messages(topic):
+                try:
+                    self._camera_info = self._deserialize(raw, CAMINFO_MSGTYPE)
+                except Exception as e:
+                    raise InputError(f"{self.path}: {topic} message {index}: cannot decode "
+                                     f"({_reason(e)})") from None
+                break
+        return self._camera_info
+
+    def camera(self) -> Camera | None:
+        info = self._info()
+        if info is None:
+            return super().camera()
+        k = np.asarray(getattr(info, "k", None) if self.ros2 else getattr(info, "K", None),
+                       dtype=np.float64).reshape(-1)
+        d = np.asarray(getattr(info, "d", None) if self.ros2 else getattr(info, "D", None),
+                       dtype=np.float64).reshape(-1)
+        w = self.width if self.width is not None else int(info.width)
+        h = self.height if self.height is not None else int(info.height)
+        if k.shape[0] != 9 or not k[0] > 0 or not k[4] > 0:
+            return Camera(w, h)
+        dist = tuple(float(v) for v in d) if (info.distortion_model == "plumb_bob"
+                                               and d.shape[0] == 5 and np.any(d)) else None
+        return Camera(w, h, float(k[0]), float(k[4]), float(k[2]), float(k[5]), dist)
+
+    def imu(self) -> Imu | None:
+        if self._imu is None:
+            topic = self._first_of(IMU_MSGTYPE, "imu")
+            if topic is None:
+                return None
+            t, g, a = [], [], []
+            for index, raw in self._messages(topic):
+                try:
+                    m = self._deserialize(raw, IMU_MSGTYPE)
+                except Exception as e:
+                    raise InputError(f"{self.path}: {topic} message {index}: cannot decode "
+                                     f"({_reason(e)})") from None
+                st = m.header.stamp
+                t.append((st.sec, st.nanosec))
+                g.append((m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z))
+                a.append((m.linear_acceleration.x, m.linear_acceleration.y,
+                          m.linear_acceleration.z))
+            tt = np.asarray(t, dtype=np.int64).reshape(-1, 2)
+            self._imu = Imu(_us(tt[:, 0], tt[:, 1]),
+                            np.asarray(g, dtype=np.float64).reshape(-1, 3),
+                            np.asarray(a, dtype=np.float64).reshape(-1, 3) / STANDARD_GRAVITY,
+                            None, f"{self.path}: {topic}")
+        return self._imu
+
+
+class _Guarded:
+    """A rosbags reader as a context manager whose open errors name the bag."""
+
+    def __init__(self, path: Path, reader):
+        self.path, self.reader = path, reader
+
+    def __enter__(self):
+        try:
+            self.reader.open()
+        except Exception as e:
+            raise InputError(f"{self.path}: cannot read ROS bag ({_reason(e)})") from None
+        return self.reader
+
+    def __exit__(self, *exc):
+        self.reader.close()
+        return False
+
+
+def _reason(e: BaseException) -> str:
+    text = " ".join(str(a) for a in e.args) if e.args else type(e).__name__
+    return text.splitlines()[0] if text else type(e).__name__
