@@ -35,6 +35,7 @@ dropped (the reserve keeps room for them).
 from __future__ import annotations
 
 import math
+import sys
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -609,7 +610,7 @@ def _coeff_source(args, config, params, camera, rec):
     from evcollide.host.cli import _floats
     from evcollide.host.coeffs import COEFF_WARPS, CoeffSource
     from evcollide.host.errors import InputError
-    if args.warp not in COEFF_WARPS:
+    if args.warp is not None and args.warp not in COEFF_WARPS:
         raise InputError.option("--warp", f"the board implements {', '.join(COEFF_WARPS)}, "
                                 f"not {args.warp!r}")
     if args.imu_mode not in ("offline", "causal"):
@@ -626,6 +627,10 @@ def _coeff_source(args, config, params, camera, rec):
             from evcollide.golden.types import Imu
             imu = Imu(imu.t_us + int(args.imu_offset_us), imu.gyro, imu.accel, imu.origin,
                       imu.source)
+    from evcollide.host.cli import resolve_warp
+    args.warp, note = resolve_warp(args, camera, imu is not None or gyro is not None)
+    if note:
+        print(f"note: {note}", file=sys.stderr)
     if args.warp == "pinhole":
         if imu is None and gyro is None:
             raise InputError.option("--warp", "pinhole needs the angular velocity: give --imu "

@@ -65,6 +65,8 @@ def _add_input_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", default=None, help=", ".join(FORMATS) + " (default: from the "
                                                   "content)")
     p.add_argument("--topic", default=None, help="a ROS bag's event topic (default: its first)")
+    p.add_argument("--sensor", default=None, help="an AEDAT 2.0 / 3.x file's sensor when its "
+                                                  "header names none (DAVIS240, DVS128, ...)")
     p.add_argument("--imu", default=None, help="IMU file (t_us gx gy gz, or RPG imu.txt)")
     p.add_argument("--imu-offset-us", type=int, default=0, help="added to IMU timestamps")
     p.add_argument("--imu-mode", default="offline", help="offline or causal")
@@ -110,7 +112,9 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                             "first second, exceeds 1.2 Hz per pixel (default on; off with "
                             "--support K)")
     g.add_argument("--binning", type=int, default=None, help="1, 2, 4 or 8")
-    g.add_argument("--warp", default="pinhole", help=f"one of {', '.join(WARPS)}")
+    g.add_argument("--warp", default=None, help=f"one of {', '.join(WARPS)} (default: pinhole, "
+                                                 f"or none with a note when the recording "
+                                                 f"has no intrinsics or no angular velocity)")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
     g.add_argument("--cluster", default="fast",
                    help="fast (exact DBSCAN fast path), sklearn, optics, meanshift or kmeans")
@@ -139,7 +143,7 @@ def _params(args):
         if not np.isfinite(args.threshold_ms):
             raise InputError.option("--threshold-ms", "must be a finite number")
         threshold = args.threshold_ms * 1000 / window_us
-    if args.warp not in WARPS:
+    if args.warp is not None and args.warp not in WARPS:
         raise InputError.option("--warp", f"must be one of {', '.join(WARPS)}, not {args.warp!r}")
     for name, val, allowed in (("--score", args.score, SCORES),
                                ("--morphology", args.morphology, MORPHOLOGIES)):
@@ -192,7 +196,8 @@ def _open(args):
     path = Path(args.recording)
     if not path.exists():
         raise InputError(f"{path}: no such file or directory")
-    return open_recording(path, args.format, args.topic)
+    return open_recording(path, args.format, getattr(args, "topic", None),
+                          getattr(args, "sensor", None))
 
 
 def _camera(args, rec) -> Camera:
@@ -249,6 +254,24 @@ def _omega_source(args, rec, cam, params):
     omega = OmegaSource(cam, imu=imu, gyro=gyro, mode=args.imu_mode, window_us=params.window_us)
     omega.note, omega.bias = note, bias
     return omega
+
+
+def resolve_warp(args, cam: Camera, omega_available: bool) -> tuple[str, str | None]:
+    """``(warp, note)``: ``--warp`` as given (its own checks follow where it runs); without
+    it ``pinhole``, or ``none`` with a note when the run has no angular velocity (no IMU in the
+    recording, no --imu or --gyro: the rate is taken as zero, a still camera) or the camera no
+    intrinsics. ``evaluate`` falls back the same way, per recording."""
+    if args.warp is not None:
+        return args.warp, None
+    name = Path(str(getattr(args, "recording", "recording"))).name
+    if not omega_available:
+        return "none", (f"{name}: no angular velocity (no IMU in the recording; give --imu "
+                        f"FILE or --gyro wx,wy,wz): no warp, and the rate taken as zero (a "
+                        f"still camera)")
+    if not cam.has_intrinsics:
+        return "none", (f"{name}: no intrinsics (give --intrinsics or --calib): no warp "
+                        f"(--warp pinhole needs them)")
+    return "pinhole", None
 
 
 #: :func:`auto_support`: the noise rate (Hz per pixel) above which k = 1 becomes 2, and the
@@ -417,6 +440,9 @@ def cmd_detect(args) -> int:
     params, note = auto_support(args, params, rec, cam)
     if note and not args.quiet:
         print(f"note: {note}", file=sys.stderr)
+    args.warp, note = resolve_warp(args, cam, omega.available)
+    if note and not args.quiet:
+        print(f"note: {note}", file=sys.stderr)
     outputs = _Outputs(args, str(args.recording), args.engine, args.warp, params.window_us,
                        (cam.height, cam.width), quiet=args.quiet)
     _run_to_outputs(rec, cam, omega, params, args, outputs)
@@ -489,6 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--imu-out", default=None)
     c.add_argument("--format", default=None, help=", ".join(FORMATS))
     c.add_argument("--topic", default=None, help="a ROS bag's event topic (default: its first)")
+    c.add_argument("--sensor", default=None, help="an AEDAT 2.0 / 3.x file's sensor")
     c.set_defaults(func=cmd_convert)
 
     m = sub.add_parser("demo", help="the built-in synthetic scene through the pipeline")

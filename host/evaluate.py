@@ -534,7 +534,8 @@ def _recording_setup(path: str, run: Run, args):
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file or directory")
-    rec = open_recording(p, args.format, args.topic)
+    rec = open_recording(p, args.format, getattr(args, "topic", None),
+                         getattr(args, "sensor", None))
     cam = _camera(args, rec)
     omega = _omega_source(args, rec, cam, run.params)
     warp = run.warp

@@ -321,7 +321,7 @@ def run_cosim(args) -> int:
     """The ``cosim`` command (see the module docstring); returns the exit status."""
     from evcollide.golden.config import PipelineConfig
     from evcollide.golden.model import GoldenPipeline
-    from evcollide.host.cli import _camera, _omega_source, _params
+    from evcollide.host.cli import _camera, _omega_source, _params, resolve_warp
     from evcollide.host.cluster import cluster_mask
     from evcollide.host.coeffs import window_coeffs
     from evcollide.host.evaluate import future_config
@@ -333,7 +333,7 @@ def run_cosim(args) -> int:
     from .toolchain import ToolchainError
 
     params = _params(args)
-    if args.warp not in ("pinhole", "none"):
+    if args.warp is not None and args.warp not in ("pinhole", "none"):
         raise InputError.option("--warp", f"{args.warp} has no hardware form; cosim takes "
                                 "pinhole or none")
     if not (math.isfinite(args.clock_mhz) and args.clock_mhz > 0):
@@ -353,6 +353,9 @@ def run_cosim(args) -> int:
     cam = _camera(args, rec)
     filt = future_config(args, cam, params)["event_filter"]
     omega = _omega_source(args, rec, cam, params)
+    args.warp, note = resolve_warp(args, cam, omega.available)
+    if note:
+        print(f"note: {note}", file=sys.stderr)
     if args.warp == "pinhole":
         if not omega.available:
             raise InputError.option("--warp", "pinhole needs the angular velocity: give --imu "

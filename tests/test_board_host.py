@@ -149,7 +149,7 @@ def test_session_errors():
 @pytest.mark.parametrize("argv, message", [
     (["--port", "/dev/nonexistent-tty", "--frame", "240x180", "--warp", "none"],
      "/dev/nonexistent-tty: cannot open the serial port"),
-    (["--port", "/dev/x", "--frame", "240x180"],
+    (["--port", "/dev/x", "--frame", "240x180", "--warp", "pinhole"],
      "option --warp: pinhole needs the angular velocity: give --imu FILE"),
     (["--port", "/dev/x", "--frame", "240x180", "--warp", "seed"],
      "option --warp: the board implements pinhole, none, not 'seed'"),

@@ -98,13 +98,30 @@ def test_unknown_option(capsys, rec):
 
 def test_pinhole_needs_intrinsics(capsys, rec):
     expect_error(capsys, "pinhole needs the camera intrinsics", "detect", rec,
-                 "--gyro", "0,0,1")
+                 "--gyro", "0,0,1", "--warp", "pinhole")
 
 
 def test_warp_needs_angular_velocity(capsys, rec):
     expect_error(capsys, "needs the angular velocity", "detect", rec, "--warp", "seed")
     expect_error(capsys, "needs the angular velocity", "detect", rec,
-                 "--intrinsics", "30,30,16,12")
+                 "--intrinsics", "30,30,16,12", "--warp", "pinhole")
+
+
+def test_default_warp_falls_back_with_a_note(capsys, rec, tmp_path):
+    """Without --warp a recording lacking intrinsics or a rate runs unwarped, with a note
+    saying why (as evaluate does), instead of failing."""
+    for extra, why in ((["--gyro", "0,0,1"], "no intrinsics (give --intrinsics or --calib)"),
+                       (["--intrinsics", "30,30,16,12"], "no angular velocity (no IMU in the "
+                                                         "recording; give --imu FILE")):
+        rc, out, err = run_cli(capsys, "detect", rec, *extra, "--json", tmp_path / "d.json")
+        assert rc == 0, err
+        notes = [ln for ln in err.splitlines() if ln.startswith(f"note: {rec.name}: no ")]
+        assert len(notes) == 1 and why in notes[0], err
+        assert json.loads((tmp_path / "d.json").read_text())["warp"] == "none"
+    rc, out, err = run_cli(capsys, "detect", rec, "--intrinsics", "30,30,16,12", "--gyro",
+                           "0,0,0", "--json", tmp_path / "d.json")
+    assert rc == 0 and f"note: {rec.name}: no " not in err
+    assert json.loads((tmp_path / "d.json").read_text())["warp"] == "pinhole"
 
 
 def test_imu_gap_longer_than_a_window(capsys, tmp_path, rec):

@@ -237,3 +237,31 @@ def test_corrupt_message_keeps_events_before(tmp_path):
     assert np.array_equal(np.concatenate(got), ev[:200])
     assert str(e.value) == (f"{path}: /dvs/events message 2: 1330 bytes do not hold 100 "
                             f"events of 13 bytes (not a dvs_msgs/Event array)")
+
+
+def test_cli_topic_sensor_options(tmp_path, capsys):
+    """`detect` reads a bag (its IMU and intrinsics too), and --topic / --sensor are checked
+    with one-line errors."""
+    from evcollide.host.cli import main
+    ev = _events(3000)
+    bag = write_bag(tmp_path / "d.bag", ev, imu=[(int(ev["t"][0]) + 1000 * i, (0.0, 0.0, 0.0))
+                                                 for i in range(2100)])
+    out = tmp_path / "d.json"
+    assert main(["detect", str(bag), "--json", str(out), "--topic", "/dvs/events"]) == 0
+    import json
+    doc = json.loads(out.read_text())
+    assert doc["summary"]["events"] == 3000
+    txt = tmp_path / "e.txt"
+    txt.write_text("1 2 3 1\n")
+    for argv, msg in (
+            ([str(bag), "--topic", "/nope"], f"{bag}: no topic '/nope'; topics: "),
+            ([str(txt), "--topic", "/dvs/events"],
+             f"option --topic: names a ROS bag topic; {txt} is dissertation"),
+            ([str(bag), "--sensor", "DAVIS240"],
+             f"option --sensor: names the sensor of an AEDAT 2.0 / 3.x file; {bag} is rosbag")):
+        capsys.readouterr()
+        assert main(["detect", *argv]) == 2
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "Traceback" not in err, err
+        assert lines[0].startswith(f"evcollide: error: {msg}"), lines[0]

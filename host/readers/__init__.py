@@ -21,11 +21,15 @@ from pathlib import Path
 from evcollide.golden.types import Imu
 from evcollide.host.errors import InputError
 from evcollide.host.readers.aedat4 import AEDAT4_MAGIC, Aedat4Recording
+from evcollide.host.readers.aedat_legacy import (
+    CHIP_SIZES, AedatLegacyRecording, sniff_aedat_legacy,
+)
 from evcollide.host.readers.base import DEFAULT_CHUNK_EVENTS, EventChunk, Recording
 from evcollide.host.readers.evt import (
     DecodeCounters, Evt2State, Evt3State, RawRecording, decode_evt2, decode_evt3,
     read_raw_header,
 )
+from evcollide.host.readers.faery_formats import ES_MAGIC, FaeryRecording, sniff_faery
 from evcollide.host.readers.rosbag import ROSBAG1_MAGIC, RosbagRecording, is_rosbag
 from evcollide.host.readers.text import (
     RpgFolderRecording, TextRecording, read_calib, read_imu_text, sniff_text,
@@ -36,10 +40,11 @@ __all__ = [
     "Recording", "EventChunk", "DEFAULT_CHUNK_EVENTS",
     "TextRecording", "RpgFolderRecording", "Aedat4Recording", "RawRecording",
     "decode_evt2", "decode_evt3", "Evt2State", "Evt3State", "DecodeCounters",
-    "RosbagRecording",
+    "RosbagRecording", "AedatLegacyRecording", "CHIP_SIZES", "FaeryRecording",
 ]
 
-FORMATS = ("dissertation", "rpg", "aedat4", "evt2", "evt3", "rosbag")
+FORMATS = ("dissertation", "rpg", "aedat4", "aedat2", "aedat3", "evt2", "evt3", "evt21", "dat",
+           "es", "rosbag")
 
 
 def detect_format(path: str | Path) -> str:
@@ -60,16 +65,26 @@ def detect_format(path: str | Path) -> str:
         raise InputError(f"{path}: file is empty")
     if head.startswith(AEDAT4_MAGIC[:12]):
         return "aedat4"
+    legacy = sniff_aedat_legacy(head)
+    if legacy is not None:
+        return legacy
+    if head.startswith(b"#!AER-DAT"):
+        AedatLegacyRecording(path)              # raises: names the unsupported version
     if head.startswith(ROSBAG1_MAGIC[:len(head)]) and is_rosbag(path):
         return "rosbag"
+    if head.startswith(ES_MAGIC[:len(head)]) and sniff_faery(path) == "es":
+        return "es"
     if head.startswith(b"%"):
+        other = sniff_faery(path)               # EVT 2.1 RAW or Prophesee DAT
+        if other is not None:
+            return other
         hdr = read_raw_header(path)
         if hdr.format is None:
             raise InputError(f"{path}: RAW header names no event format ('% evt 2.0', "
                              f"'% evt 3.0' or '% format EVT3'); give the format")
         if hdr.format not in ("evt2", "evt3"):
             raise InputError(f"{path}: RAW format {hdr.format!r} is not supported "
-                             f"(evt2, evt3)")
+                             f"(evt2, evt21, evt3)")
         return hdr.format
     kind, line, tokens = sniff_text(path)
     if kind is not None:
@@ -81,8 +96,8 @@ def detect_format(path: str | Path) -> str:
                                         f"{' '.join(t.decode('latin-1') for t in tokens)!r}")
     if tokens == [] and _is_text(path):
         raise InputError(f"{path}: no events (only comments and blank lines)")
-    raise InputError(f"{path}: unknown format (not AEDAT4, RAW with a '%' header, a ROS bag, "
-                     f"or text 't x y p'); formats: {', '.join(FORMATS)}")
+    raise InputError(f"{path}: unknown format (not AEDAT, RAW or DAT with a '%' header, Event "
+                     f"Stream, a ROS bag, or text 't x y p'); formats: {', '.join(FORMATS)}")
 
 
 def _is_text(path: Path) -> bool:
@@ -91,10 +106,11 @@ def _is_text(path: Path) -> bool:
     return b"\0" not in head and all(c >= 0x20 or c in (9, 10, 13) for c in head)
 
 
-def open_recording(path: str | Path, fmt: str | None = None, topic: str | None = None
-                   ) -> Recording:
+def open_recording(path: str | Path, fmt: str | None = None, topic: str | None = None,
+                   sensor: str | None = None) -> Recording:
     """Open a recording; ``fmt`` (one of :data:`FORMATS`) overrides detection; ``topic``:
-    the event topic of a ROS bag (default: its first event topic).
+    the event topic of a ROS bag (default: its first event topic); ``sensor`` (a key of
+    :data:`CHIP_SIZES`): the sensor of an AEDAT 2.0 / 3.x file, overriding its header.
 
     Returns a :class:`Recording` whose ``chunks()`` streams the events in file order. Frame
     size from the file where it states one (AEDAT4, RAW header), else None. Raises InputError
@@ -120,12 +136,25 @@ def open_recording(path: str | Path, fmt: str | None = None, topic: str | None =
     fmt = fmt or detect_format(path)
     if topic is not None and fmt != "rosbag":
         raise InputError.option("--topic", f"names a ROS bag topic; {path} is {fmt}")
+    if sensor is not None and fmt not in ("aedat2", "aedat3"):
+        raise InputError.option("--sensor", f"names the sensor of an AEDAT 2.0 / 3.x file; "
+                                            f"{path} is {fmt}")
     if fmt == "rosbag":
         return RosbagRecording(path, topic)
+    if fmt in ("aedat2", "aedat3"):
+        if sensor is not None and str(sensor).upper() not in CHIP_SIZES:
+            raise InputError.option("--sensor", f"must be one of {', '.join(CHIP_SIZES)}, "
+                                                f"not {sensor!r}")
+        rec = AedatLegacyRecording(path, sensor)
+        if rec.format != fmt:
+            raise InputError(f"{path}: is AEDAT {rec.version}, not {fmt}")
+        return rec
     if fmt == "aedat4":
         return Aedat4Recording(path)
     if fmt in ("evt2", "evt3"):
         return RawRecording(path, fmt)
+    if fmt in ("evt21", "dat", "es"):
+        return FaeryRecording(path, fmt)
     return TextRecording(path, fmt)
 
 
