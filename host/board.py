@@ -665,7 +665,7 @@ def run_cli(args) -> int:
     from evcollide.host.errors import InputError, write_json
     params = _params(args)
     camera, rec = _run_camera(args)
-    config = board_config(args.preset, params, camera)
+    config = board_config(args.preset, params, camera, args.binning)
     coeffs = _coeff_source(args, config, params, camera, rec)
     if args.max_windows is not None and args.max_windows < 1:
         raise InputError.option("--max-windows", f"must be >= 1, not {args.max_windows}")

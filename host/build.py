@@ -54,11 +54,14 @@ def _load(path: str):
     return getattr(importlib.import_module(mod), name)
 
 
-def board_config(preset: str | None, params, camera=None):
+def board_config(preset: str | None, params, camera=None, binning: int | None = None):
     """The PipelineConfig a board is built for and a host must match: the preset's frame and
-    binning (or, without a preset, the camera's frame with the profile's binning), the
-    profile's window, score, count_min and morphology, and, when the camera has intrinsics,
-    its principal point and focal lengths (PipelineConfig.from_params)."""
+    binning (or, without a preset, the camera's frame with the profile's binning; ``binning``
+    given: that one, e.g. 2 for a quiet small-format sensor), the profile's window, score,
+    count_min and morphology, and, when the camera has intrinsics, its principal point and
+    focal lengths (PipelineConfig.from_params)."""
+    if binning is not None and binning not in (1, 2, 4, 8):
+        raise InputError.option("--binning", f"must be 1, 2, 4 or 8, not {binning!r}")
     from evcollide.golden.config import PRESETS, PipelineConfig
     from evcollide.golden.types import Camera
     if preset is not None:
@@ -69,12 +72,14 @@ def board_config(preset: str | None, params, camera=None):
         if camera is not None and (camera.width, camera.height) != (w, h):
             raise InputError.option("--preset", f"{preset} is {w}x{h}, the camera "
                                     f"{camera.width}x{camera.height}")
-        params = params.replace(binning=b)
+        params = params.replace(binning=b if binning is None else binning)
         cam = camera if camera is not None else Camera(w, h)
     else:
         if camera is None:
             raise InputError.option("--preset", "give a preset or the sensor frame (--frame)")
         cam = camera
+        if binning is not None:
+            params = params.replace(binning=binning)
     try:
         if cam.has_intrinsics:
             return PipelineConfig.from_params(params, cam)
@@ -95,6 +100,9 @@ def configure_parser(p) -> None:
     p.add_argument("--support", type=int, default=None, metavar="K",
                    help="support filter k (0..4) instead of the profile's (2 for a sensor "
                         "with more than about 1 Hz per pixel of background activity)")
+    p.add_argument("--binning", type=int, default=None,
+                   help="1, 2, 4 or 8 instead of the preset's (2 for a quiet DAVIS240/346: "
+                        "what detect and evaluate choose for such recordings)")
     p.add_argument("--intrinsics", default=None,
                    help="fx,fy,cx,cy: build for this camera's principal point")
     p.add_argument("--baud", type=int, default=3_000_000, help="host link baud rate")
@@ -275,7 +283,7 @@ def run_build(args) -> int:
     if args.preset not in BUILD_PRESETS:
         raise InputError.option("--preset", f"must be one of {', '.join(BUILD_PRESETS)} (the "
                                 f"presets that fit the LFE5U-85F), not {args.preset!r}")
-    cfg = board_config(args.preset, params, camera)
+    cfg = board_config(args.preset, params, camera, getattr(args, "binning", None))
     mem = cfg.memory()
     if not mem["fits_lfe5u_85f"]:
         raise InputError.option("--preset", f"{args.preset} needs {mem['ebr_total']} EBR, the "

@@ -112,6 +112,12 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                             "first second, exceeds 1.2 Hz per pixel (default on; off with "
                             "--support K)")
     g.add_argument("--binning", type=int, default=None, help="1, 2, 4 or 8")
+    if support_auto:
+        g.add_argument("--binning-auto", action=argparse.BooleanOptionalAction, default=True,
+                       help="recordings: a run with the support filter and binning 1 bins 2 x 2 "
+                            "on frames narrower than 640 px when the background activity over "
+                            "the first second is at most 0.15 Hz per pixel (default on; off "
+                            "with --binning B)")
     g.add_argument("--warp", default=None, help=f"one of {', '.join(WARPS)} (default: pinhole, "
                                                  f"or none with a note when the recording "
                                                  f"has no intrinsics or no angular velocity)")
@@ -280,6 +286,39 @@ SUPPORT_AUTO_HZ = 1.2
 SUPPORT_AUTO_MAX_HZ = 10.0
 
 
+#: :func:`auto_binning`: the noise rate (Hz per pixel) up to which, and the frame width below
+#: which, a quiet small-format recording is binned 2 x 2 (docs/evaluation.md, "Binning").
+BINNING_AUTO_HZ = 0.15
+BINNING_AUTO_MAX_PX = 640
+
+
+def auto_binning(args, params, rec, cam, noise_hz: float):
+    """``(params, note)``: ``params`` with 2 x 2 binning when ``--binning-auto`` is on (not
+    with ``--binning B``), the run has binning 1 and the support filter (the default's family;
+    ``dissertation`` keeps its published pixels), the frame is narrower than
+    :data:`BINNING_AUTO_MAX_PX` and the recording's background activity ``noise_hz`` is at most
+    :data:`BINNING_AUTO_HZ` (a binned pixel gathers the noise of four: above it the support
+    filter's margin is gone)."""
+    if not getattr(args, "binning_auto", False) or getattr(args, "binning", None) is not None \
+            or params.binning != 1 or params.support == 0:
+        return params, None
+    if max(cam.width, cam.height) >= BINNING_AUTO_MAX_PX or noise_hz > BINNING_AUTO_HZ:
+        return params, None
+    return params.replace(binning=2), (
+        f"{Path(str(rec.path)).name}: a {cam.width} x {cam.height} frame, sensor noise about "
+        f"{noise_hz:.2f} Hz per pixel (first second): binning 2 x 2, so thin and slow objects "
+        f"survive the 4x4 opening (--no-binning-auto keeps 1)")
+
+
+def recording_noise(args, rec, cam) -> float | None:
+    """The recording's background activity over its first second (Hz per pixel), or None
+    when neither automatic choice needs it."""
+    if not (getattr(args, "support_auto", False) or getattr(args, "binning_auto", False)):
+        return None
+    from evcollide.host.realtruth import estimate_noise_hz
+    return estimate_noise_hz(rec, cam.width, cam.height)
+
+
 def auto_support(args, params, rec, cam, noise_hz: float | None = None):
     """``(params, note)``: ``params`` with the support filter raised from 1 to 2 when the
     recording's background activity exceeds :data:`SUPPORT_AUTO_HZ` (``--support-auto``, on
@@ -412,7 +451,7 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
     summary = {"windows": len(outputs.doc["windows"]), "events": stats.events,
                "dropped_out_of_frame": dropped, "reordered": stats.reordered,
                "imu_held_windows": omega.held_windows, "omega_source": omega.kind,
-               "support": int(params.support),
+               "support": int(params.support), "binning": int(params.binning),
                "gyro_bias_rad_s": (None if omega.bias is None
                                    else [round(float(v), 6) for v in omega.bias]),
                "detections": outputs.detections,
@@ -437,9 +476,14 @@ def cmd_detect(args) -> int:
     omega = _omega_source(args, rec, cam, params)
     if omega.note and omega.bias is not None and not args.quiet:
         print(f"note: {omega.note}", file=sys.stderr)
-    params, note = auto_support(args, params, rec, cam)
+    noise_hz = recording_noise(args, rec, cam)
+    params, note = auto_support(args, params, rec, cam, noise_hz)
     if note and not args.quiet:
         print(f"note: {note}", file=sys.stderr)
+    if noise_hz is not None:
+        params, note = auto_binning(args, params, rec, cam, noise_hz)
+        if note and not args.quiet:
+            print(f"note: {note}", file=sys.stderr)
     args.warp, note = resolve_warp(args, cam, omega.available)
     if note and not args.quiet:
         print(f"note: {note}", file=sys.stderr)

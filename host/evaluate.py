@@ -550,7 +550,8 @@ def _recording_setup(path: str, run: Run, args):
 
 def _evaluate_recordings(runs, args, show_bar: bool) -> None:
     from evcollide.host.pipeline import frame_checked
-    from evcollide.host.cli import SUPPORT_AUTO_HZ, SUPPORT_AUTO_MAX_HZ, auto_support
+    from evcollide.host.cli import (SUPPORT_AUTO_HZ, SUPPORT_AUTO_MAX_HZ, auto_binning,
+                                    auto_support)
     from evcollide.host.realtruth import estimate_noise_hz, iter_recording_truth
     from evcollide.host.windows import iter_windows
     for path in args.recording or ():
@@ -602,6 +603,9 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                         f"per pixel (first second), {held}; --support 2 holds 2-3 Hz")
             if note and note not in r.notes:
                 r.notes.append(note)
+            params, note = auto_binning(args, params, rec, cam, noise_hz)
+            if note and note not in r.notes:
+                r.notes.append(note)
             bar = _bar(None, show_bar, Path(path).name)
             run_w = Run(r.profile, params, warp)
             chunks = None
@@ -622,6 +626,7 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                     bar.close()
             r.recordings[str(path)] = (warp, t)
             r.recording_info[str(path)] = {"support": int(params.support),
+                                           "binning": int(params.binning),
                                            "noise_hz": round(float(noise_hz), 3)}
 
 

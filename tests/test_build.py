@@ -155,3 +155,18 @@ def test_support_option_builds_another_filter(tmp_path):
     assert ils[None] != ils[2]
     with pytest.raises(InputError, match="option --support: must be in 0..4, not 5"):
         run_build(_args("--support", "5", "--dry-run", "--build-dir", str(tmp_path / "x")))
+
+
+def test_binning_option_builds_a_binned_pipeline(tmp_path):
+    # --binning 2 on davis240: a 120 x 90 accumulator (fewer EBR), the plan elaborates
+    from evcollide.golden.params import profile
+    out = tmp_path / "b2"
+    assert run_build(_args("--preset", "davis240", "--binning", "2", "--dry-run", "--build-dir",
+                           str(out))) == 0
+    p = profile("default")
+    assert board_config("davis240", p, binning=2).binning == 2
+    assert board_config("davis240", p).binning == 1
+    assert board_config("davis240", p, binning=2).memory()["ebr_total"] < \
+        board_config("davis240", p).memory()["ebr_total"]
+    with pytest.raises(InputError, match="option --binning: must be 1, 2, 4 or 8, not 3"):
+        board_config("davis240", p, binning=3)
