@@ -15,10 +15,10 @@ gyro beside them as ``t_us gx gy gz`` text. Each file then goes through what a u
 the reader of its format, the event truth (``host/realtruth.py``) and the metrics; the event
 truth is also scored against the scene's exact boxes (``event_truth_vs_exact``).
 Variants: ``walk_2hz`` also with ``--no-support-auto``, ``walk_bias`` with ``--gyro-bias
-none``, every scene with ``--support 2`` (``--support2``).
+none``, ``far`` with ``--no-binning-auto``, every scene with ``--support 2`` (``--support2``).
 
     python scripts/sensor_matrix.py [--sensor NAME ...] [--scene NAME ...] [--duration 1]
-        [--seed 7] [--out DIR] [--json OUT] [--support2]
+        [--seed 7] [--out DIR] [--json OUT] [--support2] [--noise-hz Z] [--also 'ARGS' ...]
 
 docs/evaluation.md, "Sensors we do not have".
 """
@@ -104,8 +104,12 @@ SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz
 BIAS = {"walk_bias": (0.01, 0.035, -0.01)}
 
 
-def make(sensor: Sensor, scene: str, seed: int, duration_s: float) -> SyntheticRecording:
+def make(sensor: Sensor, scene: str, seed: int, duration_s: float,
+         noise_hz: float | None = None) -> SyntheticRecording:
+    """The scene at the sensor's scale; ``noise_hz`` overrides its background activity."""
     objs, noise = scene_objects(scene, sensor)
+    if noise_hz is not None:
+        noise = float(noise_hz)
     fast = max(math.hypot(*o.velocity_pxps) for o in objs)
     cfg = SceneConfig(name=f"{sensor.name}_{scene}", seed=seed, duration_s=duration_s,
                       width=sensor.width, height=sensor.height, fx=sensor.focal_px,
@@ -161,7 +165,7 @@ def event_truth_check(rec: SyntheticRecording, window_us: int) -> dict:
 
 def _figures(r: dict) -> dict:
     return {k: r[k] for k in ("windows", "windows_with_objects", "found", "false_alarm_rate",
-                              "precision", "recall")}
+                              "precision", "recall", "support", "binning") if k in r}
 
 
 def main(argv=None) -> int:
@@ -174,6 +178,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--support2", action="store_true",
                     help="also run the default with --support 2")
+    ap.add_argument("--noise-hz", type=float, default=None,
+                    help="background activity of every scene (Hz per pixel) instead of its own")
+    ap.add_argument("--also", action="append", default=[], metavar="ARGS",
+                    help="also run the default with these evaluate options (e.g. "
+                         "'--binning 2'); repeatable")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -181,8 +190,9 @@ def main(argv=None) -> int:
         s = SENSORS[sname]
         for scene in a.scene or list(SCENES):
             t0 = time.perf_counter()
-            rec = make(s, scene, a.seed, a.duration)
-            path = a.out / f"{s.name}_{scene}{s.suffix}"
+            rec = make(s, scene, a.seed, a.duration, a.noise_hz)
+            tag = "" if a.noise_hz is None else f"_{a.noise_hz:g}hz"
+            path = a.out / f"{s.name}_{scene}{tag}{s.suffix}"
             n = write(rec, s, path)
             t1 = time.perf_counter()
             doc = evaluate(path, s, a.out / f"{s.name}_{scene}.json")
@@ -193,11 +203,13 @@ def main(argv=None) -> int:
                 row[run["profile"]] = _figures(run["recordings"][str(path)])
                 row.setdefault("notes", []).extend(run["notes"])
             variants = {"walk_2hz": [("default_k1", ("--no-support-auto",))],
-                        "walk_bias": [("default_raw_gyro", ("--gyro-bias", "none"))]}
+                        "walk_bias": [("default_raw_gyro", ("--gyro-bias", "none"))],
+                        "far": [("default_bin1", ("--no-binning-auto",))]}
             todo = variants.get(scene, []) + ([("default_support2", ("--support", "2"))]
                                               if a.support2 else [])
-            for key, extra in todo:
-                d = evaluate(path, s, a.out / f"{s.name}_{scene}_{key}.json",
+            todo += [(f"default {extra}", tuple(extra.split())) for extra in a.also]
+            for i, (key, extra) in enumerate(todo):
+                d = evaluate(path, s, a.out / f"{s.name}_{scene}{tag}_v{i}.json",
                              ("--profile", "default", *extra))
                 row[key] = _figures(d["runs"][0]["recordings"][str(path)])
             w_us = int(doc["runs"][0]["params"]["window_us"])
@@ -211,7 +223,10 @@ def main(argv=None) -> int:
                   f"{100 * row['event_truth_vs_exact']['detection_area']:5.1f} %   "
                   + (f"support 2: found {100 * row['default_support2']['found']:5.1f} %, FA "
                      f"{100 * row['default_support2']['false_alarm_rate']:5.1f} %   "
-                     if a.support2 else "") +
+                     if a.support2 else "")
+                  + "".join(f"{extra}: found {100 * row['default ' + extra]['found']:5.1f} %, "
+                            f"FA {100 * row['default ' + extra]['false_alarm_rate']:5.1f} %   "
+                            for extra in a.also) +
                   f"({row['render_s']} + "
                   f"{row['evaluate_s']} s)", flush=True)
     if a.json:

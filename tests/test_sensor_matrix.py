@@ -53,3 +53,20 @@ def test_sensor_matrix_uncalibrated_gyro(tmp_path):
     assert r["default"]["found"] >= 0.9 and r["default"]["false_alarm_rate"] <= 0.05, r
     assert r["default_raw_gyro"]["found"] == 0.0, r["default_raw_gyro"]
     assert any("gyro bias (" in n and "subtracted" in n for n in r["notes"]), r["notes"]
+
+
+def test_sensor_matrix_far_person_binned(tmp_path):
+    # a person at 12 m on a quiet DAVIS240 (10 x 34 px, 1 px of motion per window): binning
+    # 1 leaves a 1-2 px outline that the 4x4 opening removes; the quiet small frame is binned
+    # 2 x 2 (--binning-auto, a note says so) and the person is found
+    out = tmp_path / "f.json"
+    argv = [sys.executable, str(SCRIPT), "--sensor", "davis240", "--scene", "far",
+            "--duration", "0.5", "--out", str(tmp_path / "files"), "--json", str(out)]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (r,) = json.loads(out.read_text())
+    d, b1 = r["default"], r["default_bin1"]
+    assert d["binning"] == 2 and b1["binning"] == 1, (d, b1)
+    assert d["found"] >= 0.9 and d["false_alarm_rate"] <= 0.05, d
+    assert b1["found"] < 0.7, b1
+    assert any("binning 2 x 2" in n for n in r["notes"]), r["notes"]
