@@ -780,3 +780,15 @@ def test_formats_and_detection(tmp_path):
     copy = tmp_path / "sample.txt"
     shutil.copy(shared_file(*AEDAT4), copy)
     assert open_recording(copy).format == "aedat4"         # content, not extension
+
+
+def test_bench_formats_decode_alike(tmp_path):
+    """The reader bench's AEDAT 2.0, DAT and ROS 1 bag files, encoded from the formats'
+    layouts, decode to the same events (cross-format check of three readers)."""
+    from evcollide.host.readers.bench import write_formats
+    files = write_formats(tmp_path, 50_000, seed=3)
+    got = {k: collect(open_recording(p))[0] for k, p in files.items()}
+    assert got["aedat2"].shape[0] == 50_000
+    for k in ("dat", "rosbag"):
+        assert np.array_equal(got[k], got["aedat2"]), k
+    assert open_recording(files["aedat2"]).format == "aedat2"

@@ -1,10 +1,12 @@
-"""Decoding speed of the EVT 2.0 / 3.0 decoders (a measurement, not a test).
+"""Decoding speed of the readers (a measurement, not a test).
 
 ``python -m evcollide.host.readers.bench [--events N] [--repeat R]`` synthesises word streams
 of about N events at a high event rate (EVT 3.0: rows of VECT_12 / VECT_8 vectors, as a
 sensor sends under load; EVT 2.0: one CD word an event), then reports the best of R runs of
 the plain decoders on the whole stream and of a RawRecording streaming the same words from a
-file in its default blocks, in million events per second.
+file in its default blocks, in million events per second. Then the same N random DAVIS240
+events written as an AEDAT 2.0 file, a Prophesee DAT file and a ROS 1 bag (20,000 events a
+``dvs_msgs/EventArray`` message), each read through ``open_recording(...).chunks()``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 
 from evcollide.host.readers.evt import RawRecording, decode_evt2, decode_evt3
 
-__all__ = ["evt2_words", "evt3_words", "main"]
+__all__ = ["evt2_words", "evt3_words", "write_formats", "main"]
 
 
 def evt2_words(n: int, seed: int = 0) -> np.ndarray:
@@ -52,6 +54,50 @@ def evt3_words(n: int, seed: int = 0) -> np.ndarray:
     return np.insert(flat, new * 5, (0x8000 | high[new]).astype(np.uint16)).astype(np.uint16)
 
 
+def write_formats(folder: Path, n: int, seed: int = 0) -> dict[str, Path]:
+    """``n`` random 240 x 180 events (1 M events/s) as ``aedat2``, ``dat`` and ``rosbag``
+    files in ``folder``, encoded here from the formats' layouts (docs/readers.md)."""
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(0, max(1, n), n)).astype(np.int64)
+    x = rng.integers(0, 240, n).astype(np.uint32)
+    y = rng.integers(0, 180, n).astype(np.uint32)
+    p = rng.integers(0, 2, n).astype(np.uint32)
+    out = {}
+    rec = np.empty(n, dtype=[("a", ">u4"), ("t", ">i4")])
+    rec["a"] = ((179 - y) << 22) | ((239 - x) << 12) | (p << 11)   # jAER's mirrored axes
+    rec["t"] = t
+    out["aedat2"] = folder / "b.aedat"
+    out["aedat2"].write_bytes(b"#!AER-DAT2.0\r\n# AEChip: eu.seebetter.ini.chips.davis."
+                              b"DAVIS240C\r\n" + rec.tobytes())
+    dat = np.empty(n, dtype=[("t", "<u4"), ("d", "<u4")])
+    dat["t"] = t
+    dat["d"] = x | (y << 14) | (p << 28)
+    out["dat"] = folder / "b.dat"
+    out["dat"].write_bytes(b"% Data file containing CD events.\n% Version 2\n% Width 240\n"
+                           b"% Height 180\n" + bytes([0x0C, 8]) + dat.tobytes())
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS1_NOETIC)
+    types = get_types_from_msg("uint16 x\nuint16 y\ntime ts\nbool polarity\n",
+                               "dvs_msgs/msg/Event")
+    types.update(get_types_from_msg("std_msgs/Header header\nuint32 height\nuint32 width\n"
+                                    "dvs_msgs/Event[] events\n", "dvs_msgs/msg/EventArray"))
+    store.register(types)
+    ev = np.empty(n, dtype=[("x", "<u2"), ("y", "<u2"), ("s", "<u4"), ("ns", "<u4"),
+                            ("p", "u1")])
+    ev["x"], ev["y"], ev["p"] = x, y, p
+    ev["s"], ev["ns"] = t // 1_000_000, t % 1_000_000 * 1000
+    out["rosbag"] = folder / "b.bag"
+    with Writer(out["rosbag"]) as w:
+        conn = w.add_connection("/dvs/events", "dvs_msgs/msg/EventArray", typestore=store)
+        for k in range(0, n, 20_000):
+            part = ev[k:k + 20_000]
+            head = np.array([k, part["s"][0], part["ns"][0], 0, 180, 240, part.shape[0]],
+                            dtype="<u4").tobytes()
+            w.write(conn, int(t[k]) * 1000, head + part.tobytes())
+    return out
+
+
 def _best(fn, repeat: int) -> tuple[float, int]:
     best, count = float("inf"), 0
     for _ in range(repeat):
@@ -76,6 +122,12 @@ def main(argv=None) -> None:
             path = Path(tmp) / f"{name}.raw"
             path.write_bytes(header + words.tobytes())
             rec = RawRecording(path)
+            sec, n = _best(lambda: sum(c.events.shape[0] for c in rec.chunks()), args.repeat)
+            print(f"{name} file reader: {n} events in {sec * 1e3:.1f} ms"
+                  f" = {n / sec / 1e6:.1f} M events/s")
+        from evcollide.host.readers import open_recording
+        for name, path in write_formats(Path(tmp), args.events).items():
+            rec = open_recording(path)
             sec, n = _best(lambda: sum(c.events.shape[0] for c in rec.chunks()), args.repeat)
             print(f"{name} file reader: {n} events in {sec * 1e3:.1f} ms"
                   f" = {n / sec / 1e6:.1f} M events/s")
