@@ -396,32 +396,36 @@ class FaeryRecording(Recording):
         if width is not None and height is not None:
             self.width, self.height = width, height
 
-    def _dat_pieces(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        state = DatState()
-        offset = self._data_offset
-        frame = self.width is not None
+    def _words64(self, offset: int) -> Iterator[tuple[np.ndarray, int, int]]:
+        """``(words, byte offset of the first, partial)``: the file's 64-bit little-endian
+        words from ``offset`` in blocks of about ``block_bytes``; ``partial`` is the length of
+        a final incomplete word (0 elsewhere)."""
         with open(self.path, "rb") as f:
             f.seek(offset)
             while True:
                 buf = f.read(max(8, self.block_bytes - self.block_bytes % 8))
                 if not buf:
-                    break
+                    return
                 whole = len(buf) - len(buf) % 8
-                words = np.frombuffer(buf, dtype="<u8", count=whole // 8)
-                ev, state = decode_dat(words, state, self._dat_version)
-                origin = np.arange(offset, offset + whole, 8, dtype=np.int64)
-                x, y = ev["x"], ev["y"]
-                if frame and ev.shape[0] and (x.max() >= self.width or y.max() >= self.height):
-                    i = int(np.argmax((x >= self.width) | (y >= self.height)))
-                    yield ev[:i], origin[:i]
-                    raise InputError(f"{self.where(origin[i])}: event x={x[i]} y={y[i]} is "
-                                     f"outside the {self.width}x{self.height} frame of the DAT "
-                                     f"header")
-                yield ev, origin
+                yield np.frombuffer(buf, dtype="<u8", count=whole // 8), offset, len(buf) - whole
                 offset += whole
-                if whole < len(buf):
-                    raise InputError(f"{self.where(offset)}: truncated DAT file (the last event "
-                                     f"has {len(buf) - whole} of 8 bytes)")
+
+    def _dat_pieces(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        state = DatState()
+        frame = self.width is not None
+        for words, offset, partial in self._words64(self._data_offset):
+            ev, state = decode_dat(words, state, self._dat_version)
+            origin = np.arange(offset, offset + 8 * words.shape[0], 8, dtype=np.int64)
+            x, y = ev["x"], ev["y"]
+            if frame and ev.shape[0] and (x.max() >= self.width or y.max() >= self.height):
+                i = int(np.argmax((x >= self.width) | (y >= self.height)))
+                yield ev[:i], origin[:i]
+                raise InputError(f"{self.where(origin[i])}: event x={x[i]} y={y[i]} is outside "
+                                 f"the {self.width}x{self.height} frame of the DAT header")
+            yield ev, origin
+            if partial:
+                raise InputError(f"{self.where(offset + 8 * words.shape[0])}: truncated DAT file "
+                                 f"(the last event has {partial} of 8 bytes)")
 
     # ----------------------------------------------------------------------------------------
     # EVT 2.1
@@ -445,23 +449,14 @@ class FaeryRecording(Recording):
     def _evt21_pieces(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         state = Evt2State()
         self.counters = DecodeCounters()
-        offset = self.header.data_offset
-        with open(self.path, "rb") as f:
-            f.seek(offset)
-            while True:
-                buf = f.read(max(8, self.block_bytes - self.block_bytes % 8))
-                if not buf:
-                    break
-                whole = len(buf) - len(buf) % 8
-                words = np.frombuffer(buf, dtype="<u8", count=whole // 8)
-                ev, wi, state, cnt = decode_evt21_indexed(words, state, self.legacy)
-                self.counters = self.counters + cnt
-                yield ev, offset + wi * 8
-                offset += whole
-                if whole < len(buf):
-                    self.counters.trailing_bytes = len(buf) - whole
-                    raise InputError(f"{self.where(offset)}: truncated EVT 2.1 file (the last "
-                                     f"word has {len(buf) - whole} of 8 bytes)")
+        for words, offset, partial in self._words64(self.header.data_offset):
+            ev, wi, state, cnt = decode_evt21_indexed(words, state, self.legacy)
+            self.counters = self.counters + cnt
+            yield ev, offset + wi * 8
+            if partial:
+                self.counters.trailing_bytes = partial
+                raise InputError(f"{self.where(offset + 8 * words.shape[0])}: truncated EVT 2.1 "
+                                 f"file (the last word has {partial} of 8 bytes)")
 
     # ----------------------------------------------------------------------------------------
     # Event Stream
