@@ -309,7 +309,7 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
     src = chunks if chunks is not None else rec.chunks()
     src = frame_checked(src, camera.width, camera.height, rec.where)
     q = modes.quantum_us(still)
-    fine = iter_windows(src, q, source=str(rec.path), origin_kind=rec.origin_kind,
+    fine = iter_windows(src, q, source=str(rec.path), origin_kind=rec.origin_kind, where=rec.where,
                         stats=stats)
     from evcollide.golden.morphology import apply_morphology
     rank = int(modes.rank)

@@ -574,7 +574,7 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 src = frame_checked(rec.chunks(), cam.width, cam.height, rec.where)
                 step = params.window_us if adaptive is None else adaptive.quantum_us
                 wins = iter_windows(src, step, source=str(rec.path),
-                                    origin_kind=rec.origin_kind)
+                                    origin_kind=rec.origin_kind, where=rec.where)
                 if adaptive is not None:
                     from evcollide.host.adaptive import iter_adaptive_windows
                     wins = iter_adaptive_windows(wins, adaptive)

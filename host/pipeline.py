@@ -213,7 +213,8 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
     if adaptive is not None and cfg.engine != "float":
         raise InputError.option("--adaptive-window", "needs --engine float")
     windows = iter_windows(src, params.window_us if adaptive is None else adaptive.quantum_us,
-                           source=str(rec.path), origin_kind=rec.origin_kind, stats=stats)
+                           source=str(rec.path), origin_kind=rec.origin_kind, where=rec.where,
+                           stats=stats)
     if adaptive is not None:
         from evcollide.host.adaptive import iter_adaptive_windows
         windows = iter_adaptive_windows(windows, adaptive)

@@ -234,7 +234,8 @@ def recording_truth(rec, window_us: int, width: int, height: int,
     from evcollide.host.pipeline import frame_checked
     from evcollide.host.windows import iter_windows
     src = frame_checked(rec.chunks(), width, height, rec.where)
-    wins = iter_windows(src, window_us, source=str(rec.path), origin_kind=rec.origin_kind)
+    wins = iter_windows(src, window_us, source=str(rec.path), origin_kind=rec.origin_kind,
+                        where=rec.where)
     if max_windows is not None:
         wins = islice(wins, max_windows + 1)             # one more: the last one's context
     out = list(iter_recording_truth(wins, width, height, params))

@@ -15,7 +15,7 @@ Memory is bounded by about two windows of events plus one chunk.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -47,11 +47,13 @@ class WindowStats:
 
 def iter_windows(chunks: Iterable[EventChunk], window_us: int, *, source: str = "recording",
                  origin_kind: str = "line", t_origin_us: int | None = None,
-                 stats: WindowStats | None = None, t_stop_us: int | None = None
-                 ) -> Iterator[Window]:
+                 stats: WindowStats | None = None, t_stop_us: int | None = None,
+                 where: Callable[[int], str] | None = None) -> Iterator[Window]:
     """Yield :class:`Window` s in order from ``chunks``.
 
-    ``source`` and ``origin_kind`` ("line", "byte" or "event") only shape error messages.
+    ``source`` and ``origin_kind`` ("line", "byte" or "event") only shape error messages, as
+    ``file:LINE``, ``file:byte N``, ``file:event N``; ``where`` (a recording's own
+    ``Recording.where``) replaces them.
     ``t_stop_us`` ends the stream early (events at or after it are not read further).
     """
     W = int(window_us)
@@ -63,12 +65,12 @@ def iter_windows(chunks: Iterable[EventChunk], window_us: int, *, source: str = 
     k = 0
     t0 = t_origin_us
 
-    def where(origin) -> str:
+    def _where(origin) -> str:
+        if where is not None:
+            return where(int(origin))
         if origin_kind == "line":
             return f"{source}:{int(origin)}"
-        if origin_kind == "byte":
-            return f"{source}: byte {int(origin)}"
-        return f"{source}: event {int(origin)}"
+        return f"{source}:{origin_kind} {int(origin)}"
 
     for chunk in chunks:
         ev = chunk.events
@@ -90,7 +92,7 @@ def iter_windows(chunks: Iterable[EventChunk], window_us: int, *, source: str = 
             if bad.size:
                 i = int(bad[0])
                 error = InputError(
-                    f"{where(chunk.origin[i])}: timestamp {int(t[i])} us jumps back "
+                    f"{_where(chunk.origin[i])}: timestamp {int(t[i])} us jumps back "
                     f"{int(lag[i]) / 1000:.3f} ms, more than a window (corrupt or "
                     f"concatenated file?)")
                 # keep what came before the culprit: its windows are emitted, then the error
@@ -113,7 +115,7 @@ def iter_windows(chunks: Iterable[EventChunk], window_us: int, *, source: str = 
             stats.reordered += int(np.count_nonzero(late))
         if np.any(t < t0):
             i = int(np.nonzero(t < t0)[0][0])
-            raise InputError(f"{where(chunk.origin[i])}: timestamp {int(t[i])} us lies before "
+            raise InputError(f"{_where(chunk.origin[i])}: timestamp {int(t[i])} us lies before "
                              f"the recording's start {t0} us")
         max_t = int(run_max[-1])
         stats.events += int(ev.shape[0])

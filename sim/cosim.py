@@ -372,7 +372,8 @@ def run_cosim(args) -> int:
     src = frame_checked(rec.chunks(), cam.width, cam.height, rec.where)
     windows, coeffs, filtered = [], [], []
     for n, win in enumerate(iter_windows(src, params.window_us, source=str(rec.path),
-                                         origin_kind=rec.origin_kind, stats=stats)):
+                                         origin_kind=rec.origin_kind, where=rec.where,
+                                         stats=stats)):
         if args.max_windows is not None and n >= args.max_windows:
             break
         removed = 0
