@@ -27,8 +27,17 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
    ``min_events`` (20) supported events of window k is one moving object, its box the
    bounding box of its *core* pixels (those that also pass window k's own test), kept when
    both extents are ``> min_extent`` (5).
+4. **Flicker** (session 8): a group whose events (window k and its context, in the group's
+   linked region) span at least ``flicker_periods`` (2.5) periods of 100 Hz or 120 Hz light
+   (50 / 60 Hz mains) and lock to that period, ``R >= flicker_lock`` (0.6) where ``R`` is the
+   event-weighted mean over the two polarities of ``|mean(exp(2 pi i t / P))|`` (0 for
+   uniformly spread times, 1 for events at one phase), is a lamp, a screen or a reflection of
+   them: not a moving object. It becomes an *ignore* box (``synth.Box`` with ``moving`` false):
+   a detection on it is neither demanded nor a false alarm. A moving object's events are
+   spread over the period (``R`` about ``1 / sqrt(n)``); one seen only for a moment (its
+   events within a few milliseconds) fails the span test and stays an object.
 
-Every box is "moving" (the camera is static). This is a truth for *static-camera* recordings
+Every other box is "moving" (the camera is static). This is a truth for *static-camera* recordings
 only: with a moving camera every edge of the scene fires and becomes an "object".
 
 ``python -m evcollide.host.realtruth`` checks the construction on the static synthetic presets,
@@ -46,8 +55,8 @@ import numpy as np
 from evcollide.host.metrics import BoxT
 
 __all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
-           "against_exact", "estimate_noise_hz", "window_truth", "recording_truth",
-           "iter_recording_truth"]
+           "against_exact", "estimate_noise_hz", "flicker_lock", "window_truth",
+           "recording_truth", "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +69,9 @@ class TruthParams:
     link_px: int | None = None
     min_events: int = 20
     min_extent: int = 5
+    flicker_lock: float = 0.6
+    flicker_periods: float = 2.5
+    flicker_periods_us: tuple = (10_000.0, 1e6 / 120)
 
     def tail(self, pixels: int) -> float:
         """The per-pixel tail for a frame of ``pixels``: ``noise_tail`` up to 320 x 240,
@@ -174,11 +186,35 @@ def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.bincount(addr, minlength=width * height).reshape(height, width)
 
 
+def flicker_lock(t_us: np.ndarray, p: np.ndarray, period_us: float) -> float:
+    """``R`` of step 4 (module docstring): the event-weighted mean over the polarities of the
+    resultant length of the events' phases ``2 pi t / period``; 0 with no events."""
+    n = int(np.shape(t_us)[0])
+    if n == 0:
+        return 0.0
+    ph = np.exp(2j * np.pi * (np.asarray(t_us, dtype=np.float64) % period_us) / period_us)
+    r = 0.0
+    for pol in (0, 1):
+        sel = np.asarray(p) == pol
+        if sel.any():
+            r += abs(ph[sel].sum())
+    return r / n
+
+
+def _is_flicker(t: np.ndarray, p: np.ndarray, params: "TruthParams") -> bool:
+    if t.shape[0] < params.min_events:
+        return False
+    span = float(t.max() - t.min())
+    return any(span >= params.flicker_periods * per and flicker_lock(t, p, per)
+               >= params.flicker_lock for per in params.flicker_periods_us)
+
+
 def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], width: int,
-                 height: int, params: TruthParams = TruthParams()) -> list[BoxT]:
-    """The moving-object boxes of one window: ``window_events`` are its events,
-    ``context_events`` the events of the neighbouring windows (not including the window's own).
-    Boxes are (row_min, col_min, row_max, col_max), inclusive, in raster order of their first
+                 height: int, params: TruthParams = TruthParams()) -> list:
+    """The object boxes of one window: ``window_events`` are its events, ``context_events``
+    the events of the neighbouring windows (not including the window's own). Moving objects'
+    boxes are (row_min, col_min, row_max, col_max), inclusive; a flicker source's (step 4) is a
+    :class:`evcollide.host.synth.Box` with ``moving`` false; in raster order of their first
     pixel."""
     from scipy import ndimage
     own = _counts(window_events, width, height)
@@ -196,14 +232,25 @@ def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], wi
     grown = link_grow(sup, s)
     labels, n = ndimage.label(grown, structure=np.ones((3, 3), dtype=bool))
     ev = np.bincount(np.where(sup, labels, 0).ravel(), weights=own.ravel(), minlength=n + 1)
+    region = labels
     labels = np.where(core, labels, 0)
     boxes = []
+    group_events = None
     for lab, sl in enumerate(ndimage.find_objects(labels, max_label=n), start=1):
         if sl is None or ev[lab] < params.min_events:
             continue
         r0, r1 = sl[0].start, sl[0].stop - 1
         c0, c1 = sl[1].start, sl[1].stop - 1
-        if r1 - r0 > params.min_extent and c1 - c0 > params.min_extent:
+        if not (r1 - r0 > params.min_extent and c1 - c0 > params.min_extent):
+            continue
+        if group_events is None:                   # every event of the context, by region
+            allev = np.concatenate([window_events, *context_events])
+            group_events = (allev, region[allev["y"], allev["x"]])
+        sel = group_events[1] == lab
+        if _is_flicker(group_events[0]["t"][sel], group_events[0]["p"][sel], params):
+            from evcollide.host.synth import Box
+            boxes.append(Box(int(r0), int(c0), int(r1), int(c1), -1, moving=False))
+        else:
             boxes.append((int(r0), int(c0), int(r1), int(c1)))
     return boxes
 
@@ -245,14 +292,15 @@ def recording_truth(rec, window_us: int, width: int, height: int,
 def against_exact(rec, window_us: int, params: TruthParams = TruthParams()):
     """The event truth of a synthetic recording ``rec`` scored as if it were a detector
     against the scene's exact boxes (a ``metrics.Tally``): detection area and recall near 1
-    mean it marks every moving object and nothing else."""
+    mean it marks every moving object and nothing else. Its flicker (ignore) boxes claim no
+    object and are left out."""
     from evcollide.host.metrics import Tally, score_window, split_truth
     exact = rec.ground_truth(window_us)
     ours = recording_truth(rec, window_us, rec.width, rec.height, params)
     t = Tally()
     for k, boxes in enumerate(ours):
         req, ign = split_truth(exact[k] if k < len(exact) else [])
-        t.add(score_window(req, boxes, ign), k)
+        t.add(score_window(req, [b for b in boxes if getattr(b, "moving", True)], ign), k)
     return t
 
 

@@ -7,8 +7,8 @@ others a user would bring, as far as a simulator can: per sensor (frame, focal l
 pixels, file format), static-camera scenes at the scale that sensor sees them (a person
 walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, the walker with
 1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, a faint one
-(clothes of low contrast against the background), and the walker with an uncalibrated gyro
-reading 2 deg/s at rest), rendered by ``evcollide.host.synth`` and written with faery
+(clothes of low contrast against the background), the walker with an uncalibrated gyro
+reading 2 deg/s at rest, and the walker beside a lamp flickering at 100 Hz), rendered by ``evcollide.host.synth`` and written with faery
 (AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact truth, the
 gyro beside them as ``t_us gx gy gz`` text. Each file then goes through what a user runs,
 ``evcollide evaluate --recording FILE --imu FILE.imu.txt --profile default,dissertation``:
@@ -75,7 +75,7 @@ def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
 def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]:
     """The scene's objects at sensor ``s``'s scale, and its noise rate per pixel (Hz)."""
     f = s.focal_px
-    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_bias"):
+    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_bias", "walk_flicker"):
         objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s),)
     elif scene == "far":
         objs = (_person(f, 12.0, 1.0, 0.3, 0.5, 1.0, s),)
@@ -97,11 +97,48 @@ def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]
     return objs, noise
 
 
-SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz", "walk_bias")
+SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz", "walk_bias",
+          "walk_flicker")
 
 #: The gyro's zero-rate offset (rad/s, IMU frame): the synthetic default (0.6 deg/s), and an
 #: uncalibrated MEMS gyro's 2 deg/s for ``walk_bias``.
 BIAS = {"walk_bias": (0.01, 0.035, -0.01)}
+
+
+class WithLamp(SyntheticRecording):
+    """The scene with a lamp flickering at 100 Hz in view (50 Hz mains): a square of 0.2 m at
+    3 m, up and to the right of the walker, every pixel firing two ON events as the light
+    rises and two OFF as it falls (0.3 ms of jitter). Not a moving object: the exact truth has
+    no box for it, the event truth an ignore box (host/realtruth.py, step 4)."""
+
+    def labelled_chunks(self, chunk_events=1 << 18):
+        from evcollide.golden.types import make_events
+        parts, labs = [], []
+        for c, lab in super().labelled_chunks(chunk_events):
+            parts.append(c.events)
+            labs.append(lab)
+        ev = np.concatenate(parts)
+        c = self.config
+        size = max(4, int(round(c.fx * 0.2 / 3.0)))
+        r0, c0 = int(0.15 * c.height), int(0.8 * c.width) - size
+        ys, xs = np.mgrid[r0:r0 + size, c0:c0 + size]
+        rng = np.random.default_rng([c.seed, 99])
+        t0, t1, lamp = int(ev["t"][0]), int(ev["t"][-1]), []
+        for k in range((t1 - t0) // 10_000):
+            for phase, pol in ((0, 1), (5_000, 0)):
+                for _ in range(2):
+                    t = t0 + k * 10_000 + phase + rng.integers(0, 300, xs.size)
+                    lamp.append(make_events(t, xs.ravel(), ys.ravel(), pol))
+        all_ev = np.concatenate([ev, *lamp])
+        all_lab = np.concatenate([*labs, np.full(all_ev.shape[0] - ev.shape[0], -2,
+                                                 dtype=labs[0].dtype)])
+        order = np.argsort(all_ev["t"], kind="stable")
+        all_ev, all_lab = all_ev[order], all_lab[order]
+        from evcollide.host.readers.base import EventChunk
+        for k in range(0, all_ev.shape[0], int(chunk_events)):
+            yield (EventChunk(all_ev[k:k + chunk_events],
+                              np.arange(k, min(k + chunk_events, all_ev.shape[0]),
+                                        dtype=np.int64)), all_lab[k:k + chunk_events])
 
 
 def make(sensor: Sensor, scene: str, seed: int, duration_s: float,
@@ -118,7 +155,7 @@ def make(sensor: Sensor, scene: str, seed: int, duration_s: float,
                       gyro_bias_rad_s=BIAS.get(scene, (0.008, -0.005, 0.003)),
                       # one rendered frame per 0.5 px of the fastest object, at most 4 kHz
                       max_step_px=max(0.5, fast / 4000.0))
-    return SyntheticRecording(cfg)
+    return WithLamp(cfg) if scene == "walk_flicker" else SyntheticRecording(cfg)
 
 
 def write(rec: SyntheticRecording, sensor: Sensor, path: Path) -> int:

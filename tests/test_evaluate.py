@@ -185,6 +185,45 @@ def test_window_truth_two_objects_and_small_one():
     assert boxes[0][:2] == (10, 10) and boxes[1][:2] == (60, 100), boxes
 
 
+def _lamp(rng, r0, c0, size, t0, t1, period_us=10_000, per_edge=1):
+    """A flickering light: every pixel of a size x size square fires ON at phase 0 and OFF at
+    half a period (0.3 ms of jitter), ``per_edge`` events each."""
+    ys, xs = np.mgrid[r0:r0 + size, c0:c0 + size]
+    parts = []
+    for k in range(int((t1 - t0) // period_us)):
+        for phase, pol in ((0, 1), (period_us // 2, 0)):
+            for _ in range(per_edge):
+                t = t0 + k * period_us + phase + rng.integers(0, 300, xs.size)
+                parts.append(make_events(t, xs.ravel(), ys.ravel(), pol))
+    ev = np.concatenate(parts)
+    return ev[np.argsort(ev["t"], kind="stable")]
+
+
+def test_window_truth_flicker_is_ignored_not_required():
+    # a lamp at 100 Hz (and a screen at 120 Hz) beside a moving blob, 50 ms windows: the lamp
+    # is an ignore box (moving false), the blob an object; a blob seen for 3 ms only (all its
+    # events near one phase) stays an object; the published 10 ms windows judge the lamp over
+    # their 30 ms context
+    from evcollide.host.metrics import split_truth
+    from evcollide.host.realtruth import flicker_lock
+    rng = np.random.default_rng(5)
+    blob = _blob(rng, 40, 60, 20, 30, 600, 0, 50_000)
+    lamp = _lamp(rng, 90, 120, 10, 0, 50_000)
+    screen = _lamp(rng, 10, 10, 12, 0, 50_000, period_us=1e6 / 120)
+    assert flicker_lock(lamp["t"], lamp["p"], 10_000) > 0.9
+    assert flicker_lock(blob["t"], blob["p"], 10_000) < 0.2
+    boxes = window_truth(np.concatenate([blob, lamp, screen]), [], 160, 120)
+    req, ign = split_truth(boxes)
+    assert len(req) == 1 and req[0][:2] == (40, 60), boxes
+    assert sorted(b[:2] for b in ign) == [(10, 10), (90, 120)], boxes
+    brief = _blob(rng, 40, 60, 20, 30, 600, 20_000, 23_000)
+    assert len(split_truth(window_truth(brief, [], 160, 120))[0]) == 1
+    ten = [_lamp(rng, 90, 120, 10, k * 10_000, (k + 1) * 10_000) for k in range(3)]
+    own = np.concatenate([ten[1], blob[(blob["t"] >= 10_000) & (blob["t"] < 20_000)]])
+    req, ign = split_truth(window_truth(own, [ten[0], ten[2]], 160, 120))
+    assert len(req) == 1 and len(ign) == 1 and ign[0][:2] == (90, 120), (req, ign)
+
+
 def _noise(rng, rate_hz, t0, t1, width, height):
     n = int(rng.poisson(rate_hz * (t1 - t0) * 1e-6 * width * height))
     return make_events(np.sort(rng.integers(t0, t1, n)), rng.integers(0, width, n),
