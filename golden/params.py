@@ -53,6 +53,10 @@ class AlgorithmParams:
     - ``binning``: events are binned ``binning x binning`` before accumulation (1 = off).
     - ``eps``, ``min_samples``, ``min_extent``: DBSCAN and the box filter (extents > min_extent),
       in pixels of the full-resolution frame.
+    - ``flicker_lock``: ``None`` (off) or R in (0, 1]: the host drops a detection whose box's
+      events of the window lock to the period of 100 / 120 Hz light with ``R >= flicker_lock``
+      over at least 2.5 periods (a lamp or a screen, :mod:`evcollide.host.flicker`); host-side,
+      after the clustering, like ``min_extent``: no part of the golden model or the RTL.
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
       halves the longest rotation an event is warped over, which keeps the hardware's one
@@ -76,6 +80,7 @@ class AlgorithmParams:
     min_samples: int = 2
     min_extent: int = 5
     warp_reference: str = "start"
+    flicker_lock: float | None = None
 
     def __post_init__(self):
         if int(self.window_us) <= 0:
@@ -97,6 +102,9 @@ class AlgorithmParams:
                              f"{self.threshold_cap!r}")
         if self.gate_rad_s is not None and not float(self.gate_rad_s) > 0:
             raise ValueError(f"gate_rad_s must be None or > 0, not {self.gate_rad_s!r}")
+        if self.flicker_lock is not None and not 0.0 < float(self.flicker_lock) <= 1.0:
+            raise ValueError(f"flicker_lock must be None or in (0, 1], not "
+                             f"{self.flicker_lock!r}")
         if self.warp_reference not in WARP_REFERENCES:
             raise ValueError(f"warp_reference must be one of {', '.join(WARP_REFERENCES)}, "
                              f"not {self.warp_reference!r}")
@@ -135,9 +143,12 @@ PROFILES: dict[str, AlgorithmParams] = {
     # The support filter (k = 1) first drops mask pixels with no set neighbour before them in
     # raster order: isolated background activity, which the closing would merge into blobs
     # (docs/evaluation.md, "Background activity": the noise the default holds doubles).
+    # Detections of a flickering lamp or screen (events locked to 100 / 120 Hz light, R >= 0.8:
+    # a box of lamp events alone, not a lamp merged with a moving object) are dropped by the
+    # host after the clustering (host/flicker.py; docs/evaluation.md, "Flicker").
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="close_open", support=1, eps=20.0,
-                               warp_reference="centre"),
+                               warp_reference="centre", flicker_lock=0.8),
     # docs/evaluation.md, "Two regimes": the best single profile found for a ROTATING camera
     # (fast textured objects) with the hardware's levers: 20 ms windows, the time test at
     # min(-1 + 50|omega|, 0.15) (the count mask only while still) with at least 3 events a

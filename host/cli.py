@@ -121,6 +121,9 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g.add_argument("--warp", default=None, help=f"one of {', '.join(WARPS)} (default: pinhole, "
                                                  f"or none with a note when the recording "
                                                  f"has no intrinsics or no angular velocity)")
+    g.add_argument("--flicker-lock", default=None, metavar="R|none",
+                   help="drop detections whose events lock to 100 / 120 Hz light with R >= "
+                        "this (a lamp, a screen; the default profile's 0.8); none keeps them")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
     g.add_argument("--cluster", default="fast",
                    help="fast (exact DBSCAN fast path), sklearn, optics, meanshift or kmeans")
@@ -163,6 +166,19 @@ def _params(args):
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
                      morphology=args.morphology, binning=args.binning, support=support)
+    lock = getattr(args, "flicker_lock", None)
+    if lock is not None:
+        if str(lock).strip().lower() == "none":
+            params = params.replace(flicker_lock=None)
+        else:
+            try:
+                value = float(lock)
+            except ValueError:
+                value = float("nan")
+            if not 0.0 < value <= 1.0:
+                raise InputError.option("--flicker-lock", f"must be a number in (0, 1] or "
+                                        f"none, not {lock!r}")
+            params = params.replace(flicker_lock=value)
     cap = getattr(args, "threshold_cap", None)
     if cap is not None:
         if str(cap).strip().lower() == "none":
@@ -433,11 +449,13 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
                     **future_config(args, cam, params))
     bar = _progress(None, not outputs.quiet and sys.stderr.isatty())
     dropped = 0
+    flicker = 0
     error = None
     t0 = time.perf_counter()
     try:
         for out in run(rec, cam, omega, cfg, stats=stats, keep_events=outputs.plot is not None):
             dropped += int(out.extra.get("dropped_out_of_frame", 0))
+            flicker += int(out.extra.get("flicker_dropped", 0))
             outputs.add(out, out.raw_events, cam, params)
             if ground_truth is not None:
                 ground_truth(out)
@@ -454,7 +472,7 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
                "support": int(params.support), "binning": int(params.binning),
                "gyro_bias_rad_s": (None if omega.bias is None
                                    else [round(float(v), 6) for v in omega.bias]),
-               "detections": outputs.detections,
+               "detections": outputs.detections, "flicker_dropped": flicker,
                "seconds": round(time.perf_counter() - t0, 3)}
     outputs.finish(summary, error)
     if True:  # the summary is printed even with --quiet

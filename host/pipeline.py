@@ -178,11 +178,18 @@ def make_engine(name: str, params: AlgorithmParams, camera: Camera, warp: str):
     raise InputError.option("--engine", f"must be one of {', '.join(ENGINES)}, not {name!r}")
 
 
-def _clustered(out: WindowOutput, params: AlgorithmParams, cfg: RunConfig) -> WindowOutput:
-    """``out`` with its detections: the clusters of its mask."""
+def _clustered(out: WindowOutput, params: AlgorithmParams, cfg: RunConfig,
+               events: np.ndarray | None = None) -> WindowOutput:
+    """``out`` with its detections: the clusters of its mask, less those on a flicker source
+    when ``params.flicker_lock`` is set and the window's ``events`` are at hand (their count
+    in ``out.extra["flicker_dropped"]``)."""
     out.detections = cluster_mask(out.mask, eps=params.eps, min_samples=params.min_samples,
                                   min_extent=params.min_extent, method=cfg.cluster_method,
                                   scale=params.binning)
+    if params.flicker_lock is not None and events is not None and out.detections:
+        from evcollide.host.flicker import drop_flicker
+        out.detections, dropped = drop_flicker(out.detections, events, params.flicker_lock)
+        out.extra["flicker_dropped"] = len(dropped)
     return out
 
 
@@ -232,7 +239,7 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
         seed = omega.seed_omega(win.t_start_us, win.t_end_us) if cfg.warp == "seed" else None
         out = engine.process(win, om, t_origin_us=t_origin, omega_seed=seed)
         out.omega = om
-        _clustered(out, params, cfg)
+        _clustered(out, params, cfg, raw_events)
         if cfg.event_filter is not None:
             out.extra["filtered_out"] = int(raw_events.shape[0]) - int(win.events.shape[0])
         if keep_events:

@@ -31,8 +31,8 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
    linked region) span at least ``flicker_periods`` (2.5) periods of 100 Hz or 120 Hz light
    (50 / 60 Hz mains) and lock to that period, ``R >= flicker_lock`` (0.6) where ``R`` is the
    event-weighted mean over the two polarities of ``|mean(exp(2 pi i t / P))|`` (0 for
-   uniformly spread times, 1 for events at one phase), is a lamp, a screen or a reflection of
-   them: not a moving object. It becomes an *ignore* box (``synth.Box`` with ``moving`` false):
+   uniformly spread times, 1 for events at one phase; :mod:`evcollide.host.flicker`), is a
+   lamp, a screen or a reflection of them: not a moving object. It becomes an *ignore* box (``synth.Box`` with ``moving`` false):
    a detection on it is neither demanded nor a false alarm. A moving object's events are
    spread over the period (``R`` about ``1 / sqrt(n)``); one seen only for a moment (its
    events within a few milliseconds) fails the span test and stays an object.
@@ -55,8 +55,8 @@ import numpy as np
 from evcollide.host.metrics import BoxT
 
 __all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
-           "against_exact", "estimate_noise_hz", "flicker_lock", "window_truth",
-           "recording_truth", "iter_recording_truth"]
+           "against_exact", "estimate_noise_hz", "window_truth", "recording_truth",
+           "iter_recording_truth"]
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class TruthParams:
     min_extent: int = 5
     flicker_lock: float = 0.6
     flicker_periods: float = 2.5
-    flicker_periods_us: tuple = (10_000.0, 1e6 / 120)
+    flicker_periods_us: tuple = (10_000.0, 1e6 / 120)    # host.flicker.FLICKER_PERIODS_US
 
     def tail(self, pixels: int) -> float:
         """The per-pixel tail for a frame of ``pixels``: ``noise_tail`` up to 320 x 240,
@@ -186,27 +186,10 @@ def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.bincount(addr, minlength=width * height).reshape(height, width)
 
 
-def flicker_lock(t_us: np.ndarray, p: np.ndarray, period_us: float) -> float:
-    """``R`` of step 4 (module docstring): the event-weighted mean over the polarities of the
-    resultant length of the events' phases ``2 pi t / period``; 0 with no events."""
-    n = int(np.shape(t_us)[0])
-    if n == 0:
-        return 0.0
-    ph = np.exp(2j * np.pi * (np.asarray(t_us, dtype=np.float64) % period_us) / period_us)
-    r = 0.0
-    for pol in (0, 1):
-        sel = np.asarray(p) == pol
-        if sel.any():
-            r += abs(ph[sel].sum())
-    return r / n
-
-
 def _is_flicker(t: np.ndarray, p: np.ndarray, params: "TruthParams") -> bool:
-    if t.shape[0] < params.min_events:
-        return False
-    span = float(t.max() - t.min())
-    return any(span >= params.flicker_periods * per and flicker_lock(t, p, per)
-               >= params.flicker_lock for per in params.flicker_periods_us)
+    from evcollide.host.flicker import is_flicker
+    return is_flicker(t, p, params.flicker_lock, params.min_events, params.flicker_periods,
+                      params.flicker_periods_us)
 
 
 def window_truth(window_events: np.ndarray, context_events: list[np.ndarray], width: int,

@@ -205,7 +205,7 @@ def test_window_truth_flicker_is_ignored_not_required():
     # events near one phase) stays an object; the published 10 ms windows judge the lamp over
     # their 30 ms context
     from evcollide.host.metrics import split_truth
-    from evcollide.host.realtruth import flicker_lock
+    from evcollide.host.flicker import flicker_lock
     rng = np.random.default_rng(5)
     blob = _blob(rng, 40, 60, 20, 30, 600, 0, 50_000)
     lamp = _lamp(rng, 90, 120, 10, 0, 50_000)
@@ -222,6 +222,45 @@ def test_window_truth_flicker_is_ignored_not_required():
     own = np.concatenate([ten[1], blob[(blob["t"] >= 10_000) & (blob["t"] < 20_000)]])
     req, ign = split_truth(window_truth(own, [ten[0], ten[2]], 160, 120))
     assert len(req) == 1 and len(ign) == 1 and ign[0][:2] == (90, 120), (req, ign)
+
+
+def test_drop_flicker_detections(tmp_path, capsys):
+    # the host's filter drops a detection on a lamp (its box's events lock to 100 Hz) and
+    # keeps one on a moving blob and one whose box holds both (R about 0.63 < 0.8: the blob's
+    # events dilute the lock); detect on a recording with a lamp reports the blob only
+    # (summary.flicker_dropped), --flicker-lock none keeps both
+    from evcollide.host.cluster import Detection
+    from evcollide.host.convert import format_event_lines
+    from evcollide.host.flicker import drop_flicker
+    rng = np.random.default_rng(6)
+    blob = _blob(rng, 40, 60, 20, 30, 600, 0, 50_000)
+    lamp = _lamp(rng, 90, 120, 10, 0, 50_000)
+    ev = np.concatenate([blob, lamp])
+    ev = ev[np.argsort(ev["t"], kind="stable")]
+    dets = [Detection((50, 75), (40, 60, 59, 89), 1), Detection((95, 125), (90, 120, 99, 129), 1),
+            Detection((70, 95), (40, 60, 99, 129), 1)]
+    kept, dropped = drop_flicker(dets, ev, 0.8)
+    assert dropped == [dets[1]] and kept == [dets[0], dets[2]], (kept, dropped)
+    path = tmp_path / "lamp.txt"
+    moving = np.concatenate([_blob(rng, 40, 10 + 2 * k, 20, 30, 300, k * 10_000,
+                                   (k + 1) * 10_000) for k in range(30)])
+    lamp = _lamp(rng, 90, 120, 10, 0, 300_000, per_edge=2)
+    ev = np.concatenate([moving, lamp])
+    path.write_bytes(format_event_lines(ev[np.argsort(ev["t"], kind="stable")]))
+    counts = {}
+    for extra in ((), ("--flicker-lock", "none")):
+        js = tmp_path / "d.json"
+        assert main(["detect", str(path), "--format", "dissertation", "--frame", "160x120",
+                     "--quiet", "--json", str(js), *extra]) == 0, capsys.readouterr().err
+        doc = json.loads(js.read_text())
+        counts[extra] = ([len(w["detections"]) for w in doc["windows"]],
+                         doc["summary"]["flicker_dropped"])
+    on, off = counts[()], counts[("--flicker-lock", "none")]
+    assert on[1] >= 5 and off[1] == 0, (on, off)
+    assert sum(off[0]) - sum(on[0]) == on[1], (on, off)
+    assert main(["detect", str(path), "--flicker-lock", "0"]) == 2
+    assert "option --flicker-lock: must be a number in (0, 1] or none, not '0'" in \
+        capsys.readouterr().err
 
 
 def _noise(rng, rate_hz, t0, t1, width, height):
