@@ -137,6 +137,19 @@ def support_option(args) -> int | None:
     return support
 
 
+def _number_or_none(option: str, text, ok, what: str) -> float | None:
+    """``text`` of ``option`` as a float that ``ok`` accepts, or None for ``none``."""
+    if str(text).strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not ok(value):
+        raise InputError.option(option, f"must be {what}, not {text!r}")
+    return value
+
+
 def _params(args):
     if args.profile not in PROFILES:
         raise InputError.option("--profile", f"must be one of {', '.join(PROFILES)}, not "
@@ -166,44 +179,16 @@ def _params(args):
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
                      morphology=args.morphology, binning=args.binning, support=support)
-    lock = getattr(args, "flicker_lock", None)
-    if lock is not None:
-        if str(lock).strip().lower() == "none":
-            params = params.replace(flicker_lock=None)
-        else:
-            try:
-                value = float(lock)
-            except ValueError:
-                value = float("nan")
-            if not 0.0 < value <= 1.0:
-                raise InputError.option("--flicker-lock", f"must be a number in (0, 1] or "
-                                        f"none, not {lock!r}")
-            params = params.replace(flicker_lock=value)
-    cap = getattr(args, "threshold_cap", None)
-    if cap is not None:
-        if str(cap).strip().lower() == "none":
-            return params.replace(threshold_cap=None)
-        try:
-            value = float(cap)
-        except ValueError:
-            value = float("nan")
-        if not -1.0 <= value <= 1.0:
-            raise InputError.option("--threshold-cap", f"must be a number in [-1, 1] or none, "
-                                    f"not {cap!r}")
-        params = params.replace(threshold_cap=value)
-    gate = getattr(args, "gate_rad_s", None)
-    if gate is not None:
-        if str(gate).strip().lower() == "none":
-            params = params.replace(gate_rad_s=None)
-        else:
-            try:
-                value = float(gate)
-            except ValueError:
-                value = float("nan")
-            if not (np.isfinite(value) and value > 0):
-                raise InputError.option("--gate-rad-s", f"must be a positive number or none, "
-                                        f"not {gate!r}")
-            params = params.replace(gate_rad_s=value)
+    for option, field, ok, what in (
+            ("--flicker-lock", "flicker_lock", lambda v: 0.0 < v <= 1.0,
+             "a number in (0, 1] or none"),
+            ("--threshold-cap", "threshold_cap", lambda v: -1.0 <= v <= 1.0,
+             "a number in [-1, 1] or none"),
+            ("--gate-rad-s", "gate_rad_s", lambda v: np.isfinite(v) and v > 0,
+             "a positive number or none")):
+        text = getattr(args, field, None)
+        if text is not None:
+            params = params.replace(**{field: _number_or_none(option, text, ok, what)})
     ref = getattr(args, "warp_reference", None)
     if ref is not None:
         if ref not in WARP_REFERENCES:

@@ -384,3 +384,17 @@ def test_still_bias_declines_motion_and_turns():
     assert turn.bias is None and "a turn, not a bias" in turn.reason, turn
     few = still_bias(Imu(t[:10], noise[:10]))
     assert few.bias is None and "too few" in few.reason, few
+
+
+def test_number_or_none_options_combine():
+    # --threshold-cap none used to return early and drop a --gate-rad-s given with it
+    import argparse
+
+    from evcollide.host.cli import _add_algorithm_options, _params
+    ap = argparse.ArgumentParser()
+    _add_algorithm_options(ap)
+    p = _params(ap.parse_args(["--threshold-cap", "none", "--gate-rad-s", "0.4",
+                               "--flicker-lock", "none"]))
+    assert (p.threshold_cap, p.gate_rad_s, p.flicker_lock) == (None, 0.4, None), p
+    p = _params(ap.parse_args(["--flicker-lock", "0.9"]))
+    assert p.flicker_lock == 0.9 and p.threshold_cap is None
