@@ -746,9 +746,9 @@ def test_bad_files(tmp_path):
         (write(tmp_path, "c.txt", "# only\n\n# comments\n"),
          "{p}: no events (only comments and blank lines)"),
         (write(tmp_path, "blob.bin", bytes(range(256)) * 4),
-         "{p}: unknown format (not AEDAT, RAW or DAT with a '%' header, Event Stream, a ROS "
-         "bag, or text 't x y p'); formats: dissertation, rpg, aedat4, aedat2, aedat3, evt2, "
-         "evt3, evt21, dat, es, rosbag"),
+         "{p}: unknown format (not AEDAT, RAW or DAT with a '%' header, Event Stream, HDF5, a "
+         "ROS bag, or text 't x y p'); formats: dissertation, rpg, aedat4, aedat2, aedat3, "
+         "evt2, evt3, evt21, dat, es, hdf5, rosbag"),
         (write(tmp_path, "hdr.txt", "t x y p\n1 2 3 1\n"),
          "{p}:1: expected 4 numbers (t x y p), got 't x y p'"),
         (tmp_path / "missing.txt", "{p}: no such file"),
@@ -765,13 +765,14 @@ def test_bad_files(tmp_path):
     with pytest.raises(InputError) as e:
         open_recording(cases[3][0], "evt5")
     assert str(e.value) == ("option --format: must be one of dissertation, rpg, aedat4, "
-                            "aedat2, aedat3, evt2, evt3, evt21, dat, es, rosbag, not 'evt5'")
+                            "aedat2, aedat3, evt2, evt3, evt21, dat, es, hdf5, rosbag, not "
+                            "'evt5'")
     assert collect(open_recording(cases[1][0], "dissertation"))[0].shape[0] == 0
 
 
 def test_formats_and_detection(tmp_path):
     assert FORMATS == ("dissertation", "rpg", "aedat4", "aedat2", "aedat3", "evt2", "evt3",
-                       "evt21", "dat", "es", "rosbag")
+                       "evt21", "dat", "es", "hdf5", "rosbag")
     assert detect_format(shared_file(*AEDAT4)) == "aedat4"
     assert detect_format(shared_file(*EVT2)) == "evt2"
     assert isinstance(open_recording(shared_file(*AEDAT4)), Aedat4Recording)

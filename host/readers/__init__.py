@@ -30,6 +30,7 @@ from evcollide.host.readers.evt import (
     read_raw_header,
 )
 from evcollide.host.readers.faery_formats import ES_MAGIC, FaeryRecording, sniff_faery
+from evcollide.host.readers.hdf5 import Hdf5Recording, is_hdf5
 from evcollide.host.readers.rosbag import ROSBAG1_MAGIC, RosbagRecording, is_rosbag
 from evcollide.host.readers.text import (
     RpgFolderRecording, TextRecording, read_calib, read_imu_text, sniff_text,
@@ -40,11 +41,11 @@ __all__ = [
     "Recording", "EventChunk", "DEFAULT_CHUNK_EVENTS",
     "TextRecording", "RpgFolderRecording", "Aedat4Recording", "RawRecording",
     "decode_evt2", "decode_evt3", "Evt2State", "Evt3State", "DecodeCounters",
-    "RosbagRecording", "AedatLegacyRecording", "CHIP_SIZES", "FaeryRecording",
+    "RosbagRecording", "AedatLegacyRecording", "CHIP_SIZES", "FaeryRecording", "Hdf5Recording",
 ]
 
 FORMATS = ("dissertation", "rpg", "aedat4", "aedat2", "aedat3", "evt2", "evt3", "evt21", "dat",
-           "es", "rosbag")
+           "es", "hdf5", "rosbag")
 
 
 def detect_format(path: str | Path) -> str:
@@ -74,6 +75,8 @@ def detect_format(path: str | Path) -> str:
         return "rosbag"
     if head.startswith(ES_MAGIC[:len(head)]) and sniff_faery(path) == "es":
         return "es"
+    if is_hdf5(path):
+        return "hdf5"
     if head.startswith(b"%"):
         other = sniff_faery(path)               # EVT 2.1 RAW or Prophesee DAT
         if other is not None:
@@ -97,7 +100,8 @@ def detect_format(path: str | Path) -> str:
     if tokens == [] and _is_text(path):
         raise InputError(f"{path}: no events (only comments and blank lines)")
     raise InputError(f"{path}: unknown format (not AEDAT, RAW or DAT with a '%' header, Event "
-                     f"Stream, a ROS bag, or text 't x y p'); formats: {', '.join(FORMATS)}")
+                     f"Stream, HDF5, a ROS bag, or text 't x y p'); formats: "
+                     f"{', '.join(FORMATS)}")
 
 
 def _is_text(path: Path) -> bool:
@@ -155,6 +159,8 @@ def open_recording(path: str | Path, fmt: str | None = None, topic: str | None =
         return RawRecording(path, fmt)
     if fmt in ("evt21", "dat", "es"):
         return FaeryRecording(path, fmt)
+    if fmt == "hdf5":
+        return Hdf5Recording(path)
     return TextRecording(path, fmt)
 
 
