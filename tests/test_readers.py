@@ -784,12 +784,12 @@ def test_formats_and_detection(tmp_path):
 
 
 def test_bench_formats_decode_alike(tmp_path):
-    """The reader bench's AEDAT 2.0, DAT and ROS 1 bag files, encoded from the formats'
-    layouts, decode to the same events (cross-format check of three readers)."""
+    """The reader bench's AEDAT 2.0, DAT, ROS 1 and ROS 2 bag files, encoded from the formats'
+    layouts, decode to the same events (cross-format check of four readers)."""
     from evcollide.host.readers.bench import write_formats
     files = write_formats(tmp_path, 50_000, seed=3)
     got = {k: collect(open_recording(p))[0] for k, p in files.items()}
     assert got["aedat2"].shape[0] == 50_000
-    for k in ("dat", "rosbag"):
+    for k in ("dat", "rosbag", "rosbag2"):
         assert np.array_equal(got[k], got["aedat2"]), k
     assert open_recording(files["aedat2"]).format == "aedat2"

@@ -265,3 +265,33 @@ def test_cli_topic_sensor_options(tmp_path, capsys):
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) == 1 and "Traceback" not in err, err
         assert lines[0].startswith(f"evcollide: error: {msg}"), lines[0]
+
+
+def test_ros2_cdr_fast_path_equals_the_deserialiser():
+    # ROS 2 event arrays are decoded with NumPy (13 bytes for the first event, 16 with the CDR
+    # padding after): equal to rosbags' deserialiser for every count and frame_id length (the
+    # string's length moves the array's alignment); bytes of another layout fall back (None)
+    from evcollide.host.readers.rosbag import _ros2_events
+    store = _store(True)
+    T = store.types
+    Ev, Arr = T["dvs_msgs/msg/Event"], T["dvs_msgs/msg/EventArray"]
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    rng = np.random.default_rng(9)
+    for n in (0, 1, 2, 3, 40):
+        for fid in ("", "c", "ca", "cam", "camera_left"):
+            es = [Ev(x=int(rng.integers(640)), y=int(rng.integers(480)),
+                     ts=Time(sec=int(rng.integers(2**31)),
+                             nanosec=int(rng.integers(10**6)) * 1000),
+                     polarity=bool(rng.integers(2))) for _ in range(n)]
+            raw = store.serialize_cdr(Arr(header=Header(stamp=Time(sec=1, nanosec=2),
+                                                        frame_id=fid),
+                                          height=480, width=640, events=es), Arr.__msgtype__)
+            ev, h, w = _ros2_events(raw)
+            m = store.deserialize_cdr(raw, Arr.__msgtype__)
+            assert (h, w) == (m.height, m.width) == (480, 640)
+            assert ev["x"].tolist() == [e.x for e in m.events], (n, fid)
+            assert ev["y"].tolist() == [e.y for e in m.events], (n, fid)
+            assert ev["p"].tolist() == [int(e.polarity) for e in m.events], (n, fid)
+            assert ev["t"].tolist() == [e.ts.sec * 10**6 + e.ts.nanosec // 1000
+                                        for e in m.events], (n, fid)
+            assert _ros2_events(raw[:-1]) is None and _ros2_events(b"\x01\x00" + raw[2:]) is None

@@ -5,8 +5,8 @@ of about N events at a high event rate (EVT 3.0: rows of VECT_12 / VECT_8 vector
 sensor sends under load; EVT 2.0: one CD word an event), then reports the best of R runs of
 the plain decoders on the whole stream and of a RawRecording streaming the same words from a
 file in its default blocks, in million events per second. Then the same N random DAVIS240
-events written as an AEDAT 2.0 file, a Prophesee DAT file and a ROS 1 bag (20,000 events a
-``dvs_msgs/EventArray`` message), each read through ``open_recording(...).chunks()``.
+events written as an AEDAT 2.0 file, a Prophesee DAT file, a ROS 1 bag and a ROS 2 bag (20,000
+events a ``dvs_msgs/EventArray`` message), each read through ``open_recording(...).chunks()``.
 """
 
 from __future__ import annotations
@@ -55,8 +55,9 @@ def evt3_words(n: int, seed: int = 0) -> np.ndarray:
 
 
 def write_formats(folder: Path, n: int, seed: int = 0) -> dict[str, Path]:
-    """``n`` random 240 x 180 events (1 M events/s) as ``aedat2``, ``dat`` and ``rosbag``
-    files in ``folder``, encoded here from the formats' layouts (docs/readers.md)."""
+    """``n`` random 240 x 180 events (1 M events/s) as ``aedat2``, ``dat``, ``rosbag`` (ROS 1)
+    and ``rosbag2`` files in ``folder``, encoded here from the formats' layouts
+    (docs/readers.md)."""
     rng = np.random.default_rng(seed)
     t = np.sort(rng.integers(0, max(1, n), n)).astype(np.int64)
     x = rng.integers(0, 240, n).astype(np.uint32)
@@ -95,6 +96,31 @@ def write_formats(folder: Path, n: int, seed: int = 0) -> dict[str, Path]:
             head = np.array([k, part["s"][0], part["ns"][0], 0, 180, 240, part.shape[0]],
                             dtype="<u4").tobytes()
             w.write(conn, int(t[k]) * 1000, head + part.tobytes())
+    # the same messages as ROS 2 CDR (the first event 13 bytes, the others 16 with padding)
+    from rosbags.rosbag2 import Writer as Writer2
+    from evcollide.host.readers.rosbag import _ROS2_EVENT
+    store2 = get_typestore(Stores.ROS2_HUMBLE)
+    store2.register({**get_types_from_msg("uint16 x\nuint16 y\nbuiltin_interfaces/Time ts\n"
+                                          "bool polarity\n", "dvs_msgs/msg/Event"),
+                     **get_types_from_msg("std_msgs/Header header\nuint32 height\nuint32 "
+                                          "width\ndvs_msgs/Event[] events\n",
+                                          "dvs_msgs/msg/EventArray")})
+    out["rosbag2"] = folder / "b2"
+    with Writer2(out["rosbag2"], version=8) as w:
+        conn = w.add_connection("/dvs/events", "dvs_msgs/msg/EventArray", typestore=store2)
+        for k in range(0, n, 20_000):
+            part = ev[k:k + 20_000]
+            m = part.shape[0]
+            head = b"\x00\x01\x00\x00" + np.array([part["s"][0], part["ns"][0], 1],
+                                                   dtype="<u4").tobytes() + b"\0\0\0\0"
+            head += np.array([180, 240, m], dtype="<u4").tobytes()
+            first = part[:1].tobytes()
+            rest = np.zeros(m - 1, dtype=_ROS2_EVENT)
+            for f in ("x", "y", "p"):
+                rest[f] = part[f][1:]
+            rest["sec"], rest["nsec"] = part["s"][1:], part["ns"][1:]
+            # a pad byte aligns the second x; the last event ends without its pad byte
+            w.write(conn, int(t[k]) * 1000, head + first + b"\0" + rest.tobytes()[:-1])
     return out
 
 

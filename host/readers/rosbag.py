@@ -15,7 +15,9 @@ Mitrokhin et al. 2018 whose DAVIS240B quadrotor sequences the dissertation start
   row, polarity true -> 1. ROS 1 messages are decoded with NumPy from their serialised bytes
   (13 packed bytes an event: about 100 times faster than deserialising objects); the message
   length is checked against its event count, so a different ``Event`` layout is an error, not
-  garbage. ROS 2 messages (CDR, with alignment padding) go through ``rosbags``' deserialiser.
+  garbage. ROS 2 messages (little-endian CDR: 13 bytes for the first event, then 16 with the
+  alignment padding) are decoded the same way; one whose length does not match that layout
+  (big-endian CDR, another ``Event``) goes through ``rosbags``' deserialiser.
   Events come in bag order (message receive time); the windowing layer sorts slight disorder.
 * **Origin** of an event: its 0-based index among the topic's events (``file: event N``).
 * **Frame size**: the first event message with non-zero ``width`` and ``height``, else the
@@ -57,6 +59,16 @@ STANDARD_GRAVITY = 9.80665
 _ROS1_EVENT = np.dtype([("x", "<u2"), ("y", "<u2"), ("sec", "<u4"), ("nsec", "<u4"),
                         ("p", "u1")])
 
+# A ROS 2 (CDR, little-endian) dvs_msgs/Event after the first of its sequence: x and y, two
+# bytes of padding (the time's 4-byte alignment), sec, nanosec, polarity, one byte of padding
+# (the next x's 2-byte alignment): 16 bytes. The first element starts 4-aligned and has no
+# padding before its time (13 bytes).
+_ROS2_EVENT = np.dtype({"names": ["x", "y", "sec", "nsec", "p"],
+                        "formats": ["<u2", "<u2", "<u4", "<u4", "u1"],
+                        "offsets": [0, 2, 6, 10, 14], "itemsize": 16})
+_ROS2_FIRST = np.dtype([("x", "<u2"), ("y", "<u2"), ("sec", "<u4"), ("nsec", "<u4"),
+                        ("p", "u1")])
+
 # Definitions registered for ROS 2 bags, whose standard type store lacks the event packages.
 _EVENT_MSG = "uint16 x\nuint16 y\nbuiltin_interfaces/Time ts\nbool polarity\n"
 _ARRAY_MSG = "std_msgs/Header header\nuint32 height\nuint32 width\n{pkg}/Event[] events\n"
@@ -72,6 +84,37 @@ def is_rosbag(path: str | Path) -> bool:
             return f.read(len(ROSBAG1_MAGIC)) == ROSBAG1_MAGIC
     except OSError:
         return False
+
+
+def _ros2_events(raw: bytes):
+    """``(events, height, width)`` of a little-endian CDR event array decoded with NumPy, or
+    None when the bytes are not that layout (big-endian, or a length that does not match its
+    count: the caller then uses rosbags' deserialiser)."""
+    if len(raw) < 4 or raw[:4] != b"\x00\x01\x00\x00":          # CDR, little-endian
+        return None
+    body = memoryview(raw)[4:]
+    try:
+        strlen = int(np.frombuffer(body, "<u4", 1, 8)[0])
+        off = 12 + strlen
+        off += -off % 4
+        height, width, n = (int(v) for v in np.frombuffer(body, "<u4", 3, off))
+    except ValueError:
+        return None
+    off += 12
+    if len(body) != off + (13 + 16 * (n - 1) if n else 0):
+        return None
+    ev = np.empty(n, dtype=EVENT_DTYPE)
+    if n:
+        first = np.frombuffer(body, _ROS2_FIRST, 1, off)
+        # the last event has no trailing pad byte: one is added for the 16-byte view
+        rest = (np.frombuffer(bytes(body[off + 14:]) + b"\0", _ROS2_EVENT, n - 1)
+                if n > 1 else first[:0])
+        for name in ("x", "y"):
+            ev[name][:1], ev[name][1:] = first[name], rest[name]
+        ev["t"][:1] = _us(first["sec"], first["nsec"])
+        ev["t"][1:] = _us(rest["sec"], rest["nsec"])
+        ev["p"][:1], ev["p"][1:] = first["p"] != 0, rest["p"] != 0
+    return ev, height, width
 
 
 def _us(sec, nsec) -> np.ndarray:
@@ -188,6 +231,9 @@ class RosbagRecording(Recording):
         return ev, height, width
 
     def _decode_ros2(self, raw: bytes, index: int) -> tuple[np.ndarray, int, int]:
+        fast = _ros2_events(raw)
+        if fast is not None:
+            return fast
         try:
             m = self._deserialize(raw, self.topics[self.topic])
         except Exception as e:
