@@ -198,13 +198,19 @@ def _params(args):
     return params
 
 
-def _open(args):
+def open_input(path, args):
+    """The recording at ``path`` with the input options of ``args`` (``--format``, ``--topic``,
+    ``--sensor``); detect, cosim, run and each of evaluate's ``--recording`` files."""
     from evcollide.host.readers import open_recording
-    path = Path(args.recording)
+    path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file or directory")
     return open_recording(path, args.format, getattr(args, "topic", None),
                           getattr(args, "sensor", None))
+
+
+def _open(args):
+    return open_input(args.recording, args)
 
 
 def _camera(args, rec) -> Camera:
@@ -480,16 +486,14 @@ def cmd_detect(args) -> int:
     if omega.note and omega.bias is not None and not args.quiet:
         print(f"note: {omega.note}", file=sys.stderr)
     noise_hz = recording_noise(args, rec, cam)
-    params, note = auto_support(args, params, rec, cam, noise_hz)
-    if note and not args.quiet:
-        print(f"note: {note}", file=sys.stderr)
+    params, support_note = auto_support(args, params, rec, cam, noise_hz)
+    binning_note = None
     if noise_hz is not None:
-        params, note = auto_binning(args, params, rec, cam, noise_hz)
+        params, binning_note = auto_binning(args, params, rec, cam, noise_hz)
+    args.warp, warp_note = resolve_warp(args, cam, omega.available)
+    for note in (support_note, binning_note, warp_note):
         if note and not args.quiet:
             print(f"note: {note}", file=sys.stderr)
-    args.warp, note = resolve_warp(args, cam, omega.available)
-    if note and not args.quiet:
-        print(f"note: {note}", file=sys.stderr)
     outputs = _Outputs(args, str(args.recording), args.engine, args.warp, params.window_us,
                        (cam.height, cam.width), quiet=args.quiet)
     _run_to_outputs(rec, cam, omega, params, args, outputs)

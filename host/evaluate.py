@@ -529,13 +529,9 @@ def _evaluate_presets(runs, names, seeds, args, show_bar: bool) -> None:
 
 
 def _recording_setup(path: str, run: Run, args):
-    from evcollide.host.cli import _camera, _omega_source
-    from evcollide.host.readers import open_recording
+    from evcollide.host.cli import _camera, _omega_source, open_input
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such file or directory")
-    rec = open_recording(p, args.format, getattr(args, "topic", None),
-                         getattr(args, "sensor", None))
+    rec = open_input(p, args)
     cam = _camera(args, rec)
     omega = _omega_source(args, rec, cam, run.params)
     warp = run.warp

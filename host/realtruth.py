@@ -52,6 +52,7 @@ from typing import Iterator
 
 import numpy as np
 
+from evcollide.host.flicker import FLICKER_PERIODS_US, is_flicker
 from evcollide.host.metrics import BoxT
 
 __all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
@@ -71,7 +72,7 @@ class TruthParams:
     min_extent: int = 5
     flicker_lock: float = 0.6
     flicker_periods: float = 2.5
-    flicker_periods_us: tuple = (10_000.0, 1e6 / 120)    # host.flicker.FLICKER_PERIODS_US
+    flicker_periods_us: tuple = FLICKER_PERIODS_US
 
     def tail(self, pixels: int) -> float:
         """The per-pixel tail for a frame of ``pixels``: ``noise_tail`` up to 320 x 240,
@@ -187,7 +188,6 @@ def _counts(events: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def _is_flicker(t: np.ndarray, p: np.ndarray, params: "TruthParams") -> bool:
-    from evcollide.host.flicker import is_flicker
     return is_flicker(t, p, params.flicker_lock, params.min_events, params.flicker_periods,
                       params.flicker_periods_us)
 
