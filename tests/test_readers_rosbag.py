@@ -1,5 +1,7 @@
 """ROS bag reader (host/readers/rosbag.py): ROS 1 and ROS 2 bags written here with rosbags'
-own writers, read back: events, frame size, IMU, CameraInfo, topic choice, errors."""
+own writers, read back: events, frame size, IMU, CameraInfo, topic choice, errors; and
+``event_camera_msgs/EventPacket`` bags (EVT 3.0 split across packets anywhere, "mono", the
+ROS-time mapping, refused encodings, cut payloads)."""
 
 from __future__ import annotations
 
@@ -198,8 +200,9 @@ def test_errors(tmp_path):
     with pytest.raises(InputError) as e:
         RosbagRecording(path, "/dvs/camera_info")
     assert str(e.value) == (f"{path}: topic '/dvs/camera_info' is sensor_msgs/msg/CameraInfo, "
-                            f"not an event array (dvs_msgs/msg/EventArray, "
-                            f"prophesee_event_msgs/msg/EventArray)")
+                            f"not an event topic (dvs_msgs/msg/EventArray, "
+                            f"prophesee_event_msgs/msg/EventArray, "
+                            f"event_camera_msgs/msg/EventPacket)")
     noev = tmp_path / "n.bag"
     from rosbags.rosbag1 import Writer
     with Writer(noev) as w:
@@ -207,7 +210,8 @@ def test_errors(tmp_path):
     with pytest.raises(InputError) as e:
         open_recording(noev)
     assert str(e.value) == (f"{noev}: no event topic (dvs_msgs/msg/EventArray, "
-                            f"prophesee_event_msgs/msg/EventArray); topics: /imu "
+                            f"prophesee_event_msgs/msg/EventArray, "
+                            f"event_camera_msgs/msg/EventPacket); topics: /imu "
                             f"(sensor_msgs/msg/Imu)")
     # truncated: the header survives, the data does not
     cut = tmp_path / "cut.bag"
@@ -295,3 +299,369 @@ def test_ros2_cdr_fast_path_equals_the_deserialiser():
             assert ev["t"].tolist() == [e.ts.sec * 10**6 + e.ts.nanosec // 1000
                                         for e in m.events], (n, fid)
             assert _ros2_events(raw[:-1]) is None and _ros2_events(b"\x01\x00" + raw[2:]) is None
+
+
+# --------------------------------------------------------------------------------------------
+# event_camera_msgs/EventPacket (metavision_driver: "evt3"; libcaer_driver's older "mono")
+
+PACKET = ("std_msgs/Header header\nuint32 height\nuint32 width\nuint64 seq\nuint64 time_base\n"
+          "string encoding\nbool is_bigendian\nuint8[] events\n")
+PACKET_T = "event_camera_msgs/msg/EventPacket"
+PTOPIC = "/event_camera/events"
+S0 = 16_700_000            # sensor time (us) of the first event: the 24-bit time wraps at 2**24
+OFFSET = T0 * 1_000_000 - S0   # ROS time minus sensor time of the bags written here
+SUB_US = 789               # nanoseconds below the microsecond in every header.stamp
+
+
+def _pstore(ros2: bool):
+    store = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg(PACKET, PACKET_T))
+    return store
+
+
+def _packet_raw(store, ros2, stamp_ns, payload, encoding="evt3", size=(640, 480), seq=0,
+                time_base=0, big=False, frame_id="evk4", little_endian=True):
+    T = store.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    st = Time(sec=int(stamp_ns) // 10**9, nanosec=int(stamp_ns) % 10**9)
+    hdr = Header(stamp=st, frame_id=frame_id) if ros2 else Header(seq=seq, stamp=st,
+                                                                   frame_id=frame_id)
+    m = T[PACKET_T](header=hdr, height=size[1], width=size[0], seq=seq, time_base=time_base,
+                    encoding=encoding, is_bigendian=big,
+                    events=np.frombuffer(bytes(payload), np.uint8))
+    if ros2:
+        return store.serialize_cdr(m, PACKET_T, little_endian=little_endian)
+    return store.serialize_ros1(m, PACKET_T)
+
+
+def write_packet_bag(path, packets, *, ros2=False, topic=PTOPIC, size=(640, 480), imu=None,
+                     raw_override=None):
+    """A bag of EventPacket messages on ``topic``: ``packets`` = dicts with ``stamp_ns``,
+    ``payload`` and optionally ``encoding``, ``time_base``, ``big``; ``imu``: (t_us, gyro)
+    rows on /imu (sensor_msgs/Imu, stamped on the ROS clock); ``raw_override``: {index:
+    bytes} written instead of the serialised message (a cut message)."""
+    store = _pstore(ros2)
+    T = store.types
+    msgs = []
+    for i, pk in enumerate(packets):
+        raw = _packet_raw(store, ros2, pk["stamp_ns"], pk["payload"], pk.get("encoding", "evt3"),
+                          size, i, pk.get("time_base", 0), pk.get("big", False))
+        if raw_override and i in raw_override:
+            raw = raw_override[i](raw)
+        msgs.append((topic, PACKET_T, int(pk["stamp_ns"]) + 1000, raw))
+    if imu is not None:
+        Imu, V3, Q = (T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Vector3"],
+                      T["geometry_msgs/msg/Quaternion"])
+        Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+        z9 = np.zeros(9)
+        ser = store.serialize_cdr if ros2 else store.serialize_ros1
+        for i, (t, g) in enumerate(imu):
+            st = Time(sec=int(t) // 10**6, nanosec=int(t) % 10**6 * 1000)
+            hdr = Header(stamp=st, frame_id="imu") if ros2 else Header(seq=i, stamp=st,
+                                                                       frame_id="imu")
+            m = Imu(header=hdr, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+                    orientation_covariance=z9, angular_velocity=V3(x=g[0], y=g[1], z=g[2]),
+                    angular_velocity_covariance=z9,
+                    linear_acceleration=V3(x=0.0, y=0.0, z=9.80665),
+                    linear_acceleration_covariance=z9)
+            msgs.append(("/imu", Imu.__msgtype__, int(t) * 1000, ser(m, Imu.__msgtype__)))
+    msgs.sort(key=lambda m: m[2])
+    if ros2:
+        from rosbags.rosbag2 import Writer
+        w = Writer(path, version=8)
+    else:
+        from rosbags.rosbag1 import Writer
+        w = Writer(path)
+    with w:
+        conns = {}
+        for name, mt, t_ns, raw in msgs:
+            if name not in conns:
+                conns[name] = w.add_connection(name, mt, typestore=store)
+            w.write(conns[name], t_ns, raw)
+    return path
+
+
+def sensor_events(n_groups=900, seed=5):
+    """A known event list on the sensor clock (t from S0, across the 24-bit wrap at 2**24 us):
+    single events and runs of one time, row and polarity inside a 12-column block (which
+    encode_evt3 writes as VECT_BASE_X + VECT_12)."""
+    from evcollide.golden.types import EVENT_DTYPE
+    rng = np.random.default_rng(seed)
+    rows = []
+    t = S0
+    for _ in range(n_groups):
+        t += int(rng.integers(0, 400))
+        y, p = int(rng.integers(0, 480)), int(rng.integers(0, 2))
+        if rng.random() < 0.4:
+            blk = int(rng.integers(0, 50)) * 12
+            xs = np.sort(rng.choice(12, int(rng.integers(2, 7)), replace=False)) + blk
+        else:
+            xs = [int(rng.integers(0, 640))]
+        rows += [(t, int(x), y, p) for x in xs]
+    ev = np.zeros(len(rows), EVENT_DTYPE)
+    ev["t"], ev["x"], ev["y"], ev["p"] = np.array(rows).T
+    return ev
+
+
+def evt3_stream(seed=5):
+    """``(words, events, where)``: EVT 3.0 words of :func:`sensor_events` (golden encoder)
+    with two words before the first TIME_HIGH, EXT_TRIGGER words sprinkled in (skipped) and a
+    hand-made VECT_BASE_X + VECT_8 after a single event (its 3 events added to the list at
+    that place); ``where``: word indices to split at (between TIME_HIGH and TIME_LOW,
+    VECT_BASE_X and VECT_12, VECT_BASE_X and VECT_8, ADDR_Y and ADDR_X)."""
+    from evcollide.golden.evt3 import encode_evt3
+    from evcollide.golden.types import EVENT_DTYPE
+    from evcollide.host.readers.evt import decode_evt3_indexed
+    ev = sensor_events(seed=seed)
+    words = encode_evt3(ev)
+    _, wi, _, _ = decode_evt3_indexed(words)
+    typ = words >> 12
+    singles = np.flatnonzero(typ[wi] == 0x2)
+    k = int(singles[len(singles) // 2])                   # a single event mid-stream
+    at = int(wi[k]) + 1
+    words = np.concatenate([words[:at], np.array([0x3000 | (1 << 11) | 600, 0x5000 | 0b10000101],
+                                                 np.uint16), words[at:]])
+    extra = np.zeros(3, EVENT_DTYPE)
+    extra["t"], extra["y"], extra["p"], extra["x"] = ev["t"][k], ev["y"][k], 1, [600, 602, 607]
+    ev = np.concatenate([ev[:k + 1], extra, ev[k + 1:]])
+    rng = np.random.default_rng(seed + 1)
+    for pos in sorted(rng.choice(np.arange(1, words.shape[0]), 15, replace=False))[::-1]:
+        words = np.insert(words, pos, np.uint16(0xA000 | int(rng.integers(0, 4096))))
+    words = np.concatenate([np.array([0x9999, 0x2005], np.uint16), words])
+    typ = (words >> 12).astype(np.int64)
+    nxt = np.r_[typ[1:], -1]
+    where = [int(np.flatnonzero((typ == 0x8) & (nxt == 0x6))[3]) + 1,
+             int(np.flatnonzero((typ == 0x3) & (nxt == 0x4))[5]) + 1,
+             int(np.flatnonzero((typ == 0x3) & (nxt == 0x5))[0]) + 1,
+             int(np.flatnonzero((typ == 0x0) & (nxt == 0x2))[7]) + 1]
+    return words.astype(np.uint16), ev, where
+
+
+def split_packets(words, where, n_random=40, seed=0):
+    """Packets (word arrays) of ``words`` cut at ``where``, at random places, and with one
+    empty packet."""
+    rng = np.random.default_rng(seed)
+    cuts = sorted(set(where) | set(int(c) for c in rng.integers(1, words.shape[0], n_random)))
+    parts = np.split(words, cuts)
+    return parts[:5] + [words[:0]] + parts[5:]
+
+
+def packets_of(parts, ev_packet, ev_sensor, jitter_us=None):
+    """Packet dicts for word arrays ``parts``: header.stamp = ROS time of the packet's first
+    event (sensor time + OFFSET; + ``jitter_us[k]``) plus SUB_US ns; packets without events
+    get the previous stamp."""
+    out, stamp = [], (int(ev_sensor[0]) + OFFSET) * 1000
+    for k, part in enumerate(parts):
+        mine = np.flatnonzero(ev_packet == k)
+        if mine.shape[0]:
+            j = 0 if jitter_us is None else int(jitter_us[k])
+            stamp = (int(ev_sensor[mine[0]]) + OFFSET + j) * 1000 + SUB_US
+        out.append(dict(stamp_ns=stamp, payload=np.asarray(part, "<u2").tobytes()))
+    return out
+
+
+def packet_of_events(words, parts):
+    """For each event of ``words`` (as the project's decoder emits them), its packet index."""
+    from evcollide.host.readers.evt import decode_evt3_indexed
+    _, wi, _, _ = decode_evt3_indexed(words)
+    starts = np.cumsum([0] + [p.shape[0] for p in parts])[:-1]
+    return np.searchsorted(starts, wi, side="right") - 1
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+@pytest.mark.parametrize("batch", [None, 1], ids=["batched", "one_packet_a_batch"])
+def test_event_packet_evt3_split_anywhere(tmp_path, monkeypatch, ros2, batch):
+    """EVT 3.0 cut into packets at awkward places (inside vectors, between TIME_HIGH and
+    TIME_LOW, an empty packet) reads back as the known event list on the ROS clock, the
+    IMU on the same clock, the frame size from the packets."""
+    import evcollide.host.readers.rosbag as rb
+    if batch is not None:
+        monkeypatch.setattr(rb, "_BATCH_BYTES", batch)
+    words, ev, where = evt3_stream()
+    parts = split_packets(words, where)
+    pk = packet_of_events(words, parts)
+    want = ev.copy()
+    want["t"] += OFFSET
+    imu = [(int(want["t"][0]) + 1000 * i, (0.01 * i, -0.02, 0.5)) for i in range(300)]
+    path = write_packet_bag(tmp_path / ("p" if ros2 else "p.bag"),
+                            packets_of(parts, pk, ev["t"]), ros2=ros2, imu=imu)
+    assert detect_format(path) == "rosbag"
+    rec = open_recording(path)
+    assert isinstance(rec, RosbagRecording) and rec.topic == PTOPIC and rec.packets
+    assert (rec.width, rec.height) == (640, 480)
+    assert (rec.camera().width, rec.camera().height, rec.camera().fx) == (640, 480, None)
+    got, chunks = _all(rec, 700)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    for f in ("t", "x", "y", "p"):
+        assert np.array_equal(got[f], want[f]), f
+    assert np.array_equal(np.concatenate([c.origin for c in chunks]), np.arange(len(want)))
+    assert rec.counters.triggers == 15 and rec.counters.time_wraps == 1
+    assert rec.counters.before_start == 2 and rec.counters.events == len(want)
+    m = rec.imu()
+    assert np.array_equal(m.t_us, [t for t, _ in imu]) and m.t_us[0] == got["t"][0]
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+def test_event_packet_evt3_time_is_anchored_per_packet(tmp_path, ros2):
+    """t = header.stamp (us) + sensor time - sensor time of the packet's first event: a host
+    jitter of a packet's stamp moves exactly that packet's events."""
+    words, ev, where = evt3_stream(seed=8)
+    parts = split_packets(words, where, n_random=25, seed=3)
+    pk = packet_of_events(words, parts)
+    jitter = np.random.default_rng(1).integers(-300, 300, len(parts))
+    path = write_packet_bag(tmp_path / ("j" if ros2 else "j.bag"),
+                            packets_of(parts, pk, ev["t"], jitter), ros2=ros2)
+    got = _all(RosbagRecording(path))[0]
+    assert np.array_equal(got["t"], ev["t"] + OFFSET + jitter[pk])
+    assert np.array_equal(got["x"], ev["x"]) and np.array_equal(got["y"], ev["y"])
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+def test_event_packet_mono(tmp_path, ros2):
+    """"mono": 64-bit words (polarity bit 63, y 48..62, x 32..47, dt ns 0..31) in the order of
+    is_bigendian; t = (header.stamp + dt) // 1000 us; time_base (sensor time) not used."""
+    ev = sensor_events(n_groups=700, seed=2)
+    ev["t"] += OFFSET
+    e_ns = ev["t"] * 1000 + 500                          # events at +500 ns
+    bounds = [0, 100, 101, 101, 900, 1400, len(ev)]      # one empty packet
+    packets = []
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        stamp = int(e_ns[a]) - 123 if b > a else int(e_ns[a - 1])
+        dt = (e_ns[a:b] - stamp).astype(np.uint64)
+        w = ((ev["p"][a:b].astype(np.uint64) << np.uint64(63))
+             | (ev["y"][a:b].astype(np.uint64) << np.uint64(48))
+             | (ev["x"][a:b].astype(np.uint64) << np.uint64(32)) | dt)
+        big = k == 4
+        packets.append(dict(stamp_ns=stamp, encoding="mono", big=big, time_base=77_000 + k,
+                            payload=w.astype(">u8" if big else "<u8").tobytes()))
+    path = write_packet_bag(tmp_path / ("m" if ros2 else "m.bag"), packets, ros2=ros2,
+                            size=(346, 260))
+    rec = open_recording(path)
+    assert (rec.width, rec.height) == (346, 260)
+    got = _all(rec, 300)[0]
+    for f in ("t", "x", "y", "p"):
+        assert np.array_equal(got[f], ev[f]), f
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+def test_event_packet_refused_encodings(tmp_path, ros2):
+    words, ev, where = evt3_stream()
+    parts = split_packets(words, where, n_random=6)
+    pk = packet_of_events(words, parts)
+    packets = packets_of(parts, pk, ev["t"])
+    first = [dict(packets[0], encoding="libcaer_cmp")] + packets[1:]
+    path = write_packet_bag(tmp_path / ("a" if ros2 else "a.bag"), first, ros2=ros2)
+    with pytest.raises(InputError) as e:
+        open_recording(path)                     # the first packet decides at once
+    assert str(e.value) == (f"{path}: {PTOPIC} message 0: encoding 'libcaer_cmp' is not "
+                            f"supported (supported: evt3, mono)")
+    later = packets[:3] + [dict(packets[3], encoding="trigger")] + packets[4:]
+    path = write_packet_bag(tmp_path / ("b" if ros2 else "b.bag"), later, ros2=ros2)
+    rec = open_recording(path)
+    got = []
+    with pytest.raises(InputError) as e:
+        for c in rec.chunks(100):
+            got.append(c.events)
+    assert str(e.value) == (f"{path}: {PTOPIC} message 3: encoding 'trigger' is not "
+                            f"supported (supported: evt3, mono)")
+    assert np.array_equal(np.concatenate(got)["x"], ev["x"][pk < 3])
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+def test_event_packet_cut_payload(tmp_path, ros2):
+    """An EVT 3.0 payload of an odd byte count, and a message cut inside its events array:
+    one-line errors naming bag, topic and message, after the events of the packets before."""
+    words, ev, where = evt3_stream()
+    parts = split_packets(words, where, n_random=8)
+    pk = packet_of_events(words, parts)
+    packets = packets_of(parts, pk, ev["t"])
+    n2 = len(packets[2]["payload"])
+    odd = packets[:2] + [dict(packets[2], payload=packets[2]["payload"][:-1])] + packets[3:]
+    path = write_packet_bag(tmp_path / ("o" if ros2 else "o.bag"), odd, ros2=ros2)
+    got = []
+    with pytest.raises(InputError) as e:
+        for c in open_recording(path).chunks():
+            got.append(c.events)
+    assert str(e.value) == (f"{path}: {PTOPIC} message 2: evt3 payload of {n2 - 1} bytes is "
+                            f"not a whole number of 16-bit EVT 3.0 words (truncated)")
+    assert np.array_equal(np.concatenate(got)["t"], ev["t"][pk < 2] + OFFSET)
+    n4 = len(packets[4]["payload"])
+    path = write_packet_bag(tmp_path / ("c" if ros2 else "c.bag"), packets, ros2=ros2,
+                            raw_override={4: lambda raw: raw[:-(n4 // 2)]})
+    got = []
+    with pytest.raises(InputError) as e:
+        for c in open_recording(path).chunks():
+            got.append(c.events)
+    msg = str(e.value)
+    assert msg == (f"{path}: {PTOPIC} message 4: truncated events: declares {n4} bytes, "
+                   f"{n4 - n4 // 2} present (not an event_camera_msgs/EventPacket)"), msg
+    assert "\n" not in msg
+    assert np.array_equal(np.concatenate(got)["t"], ev["t"][pk < 4] + OFFSET)
+    mono = [dict(stamp_ns=T0 * 10**9, encoding="mono", payload=bytes(8 * 5 + 3))]
+    path = write_packet_bag(tmp_path / ("d" if ros2 else "d.bag"), mono, ros2=ros2)
+    with pytest.raises(InputError) as e:
+        open_recording(path)
+    assert str(e.value) == (f"{path}: {PTOPIC} message 0: mono payload of 43 bytes is not a "
+                            f"whole number of 8-byte mono events (truncated)")
+
+
+def test_event_packet_and_event_array_topics(tmp_path):
+    """A bag with a dvs_msgs topic and an EventPacket topic: both are event topics, the first
+    in name order by default, the other by topic=; IMU-less and CameraInfo-less."""
+    words, ev, where = evt3_stream()
+    parts = split_packets(words, where, n_random=5)
+    pk = packet_of_events(words, parts)
+    path = tmp_path / "two.bag"
+    store = _pstore(False)
+    arr = _store(False)
+    T = arr.types
+    Ev, Arr = T["dvs_msgs/msg/Event"], T["dvs_msgs/msg/EventArray"]
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    dvs = _events(50, 4)
+    from rosbags.rosbag1 import Writer
+    with Writer(path) as w:
+        c1 = w.add_connection("/zz/dvs/events", Arr.__msgtype__, typestore=arr)
+        es = [Ev(x=int(e["x"]), y=int(e["y"]),
+                 ts=Time(sec=int(e["t"]) // 10**6, nanosec=int(e["t"]) % 10**6 * 1000),
+                 polarity=bool(e["p"])) for e in dvs]
+        w.write(c1, T0 * 10**9, arr.serialize_ros1(
+            Arr(header=Header(seq=0, stamp=Time(sec=T0, nanosec=0), frame_id=""), height=180,
+                width=240, events=es), Arr.__msgtype__))
+        c2 = w.add_connection(PTOPIC, PACKET_T, typestore=store)
+        for i, p in enumerate(packets_of(parts, pk, ev["t"])):
+            w.write(c2, T0 * 10**9 + i, _packet_raw(store, False, p["stamp_ns"], p["payload"]))
+    rec = RosbagRecording(path)
+    assert rec.event_topics == [PTOPIC, "/zz/dvs/events"] and rec.topic == PTOPIC
+    assert np.array_equal(_all(rec)[0]["t"], ev["t"] + OFFSET)
+    other = RosbagRecording(path, "/zz/dvs/events")
+    assert not other.packets and (other.width, other.height) == (240, 180)
+    assert np.array_equal(_all(other)[0], dvs)
+
+
+def test_event_packet_parser_equals_the_deserialiser():
+    """The NumPy field reader of EventPacket (ROS 1 packed; ROS 2 CDR of both byte orders,
+    whose alignment moves with the frame_id and encoding lengths) agrees with rosbags'
+    deserialiser; cut bytes are refused with the field named."""
+    from evcollide.host.readers.rosbag import _packet_ros1, _packet_ros2
+    rng = np.random.default_rng(4)
+    for ros2, le in ((False, True), (True, True), (True, False)):
+        store = _pstore(ros2)
+        parse = _packet_ros2 if ros2 else _packet_ros1
+        for fid in ("", "c", "ca", "cam", "camer", "camera_", "camera_left"):
+            for enc in ("evt3", "mono", "libcaer", "libcaer_cmp"):
+                for n in (0, 1, 2, 4, 7, 8, 64):
+                    payload = rng.integers(0, 256, n).astype(np.uint8).tobytes()
+                    stamp = int(rng.integers(0, 2**31)) * 10**9 + int(rng.integers(0, 10**9))
+                    raw = _packet_raw(store, ros2, stamp, payload, enc, (1280, 720), seq=9,
+                                      time_base=2**40 + 3, big=bool(n % 2), frame_id=fid,
+                                      little_endian=le)
+                    got = parse(raw)
+                    m = (store.deserialize_cdr(raw, PACKET_T) if ros2
+                         else store.deserialize_ros1(raw, PACKET_T))
+                    assert (got.stamp_sec, got.stamp_nsec) == (m.header.stamp.sec,
+                                                               m.header.stamp.nanosec)
+                    assert (got.height, got.width, got.time_base) == (720, 1280, 2**40 + 3)
+                    assert (got.encoding, got.is_bigendian) == (m.encoding, m.is_bigendian)
+                    assert bytes(got.events) == bytes(m.events) == payload
+                    with pytest.raises(ValueError, match="truncated"):
+                        parse(raw[:-4 - (n or 1)])

@@ -4,12 +4,15 @@ Event cameras on robots are recorded with their ROS drivers, and most public eve
 with an IMU are ROS bags: the DAVIS driver of ``rpg_dvs_ros`` (``dvs_msgs/EventArray``,
 ``sensor_msgs/Imu``, ``sensor_msgs/CameraInfo``), among them the Extreme Event Dataset of
 Mitrokhin et al. 2018 whose DAVIS240B quadrotor sequences the dissertation starts from (section
-4.1.2), and Prophesee's ROS driver (``prophesee_event_msgs/EventArray``, the same layout).
+4.1.2), and Prophesee's ROS driver (``prophesee_event_msgs/EventArray``, the same layout). The
+current drivers of the ros-event-camera project (``metavision_driver`` for Prophesee cameras,
+``libcaer_driver`` for DAVIS / DVXplorer) publish ``event_camera_msgs/EventPacket`` instead.
 
-* **Events**: one topic of type ``dvs_msgs/EventArray`` or ``prophesee_event_msgs/EventArray``
-  (``topic=`` chooses; by default the only one, or the first in name order when the bag holds
-  several, e.g. a stereo rig's left camera). Each message is ``Header header, uint32 height,
-  uint32 width, Event[] events`` with ``Event = uint16 x, uint16 y, time ts, bool polarity``;
+* **Events**: one topic of type ``dvs_msgs/EventArray``, ``prophesee_event_msgs/EventArray``
+  or ``event_camera_msgs/EventPacket`` (``topic=`` chooses; by default the only one, or the
+  first in name order when the bag holds several, e.g. a stereo rig's left camera).
+* **EventArray** messages are ``Header header, uint32 height, uint32 width, Event[] events``
+  with ``Event = uint16 x, uint16 y, time ts, bool polarity``;
   ``t`` = ``ts.sec * 1e6 + ts.nsec // 1000`` (integer microseconds on the ROS clock, not
   shifted; DAVIS drivers stamp whole microseconds, so nothing is lost), ``x`` column, ``y``
   row, polarity true -> 1. ROS 1 messages are decoded with NumPy from their serialised bytes
@@ -19,6 +22,49 @@ Mitrokhin et al. 2018 whose DAVIS240B quadrotor sequences the dissertation start
   alignment padding) are decoded the same way; one whose length does not match that layout
   (big-endian CDR, another ``Event``) goes through ``rosbags``' deserialiser.
   Events come in bag order (message receive time); the windowing layer sorts slight disorder.
+* **EventPacket** messages are ``Header header, uint32 height, uint32 width, uint64 seq,
+  uint64 time_base, string encoding, bool is_bigendian, uint8[] events``: the events are one
+  encoded byte buffer. The fields are read with NumPy from the serialised bytes (ROS 1 packed;
+  ROS 2 CDR of either byte order, with its alignment; a ROS 2 message that does not parse goes
+  through ``rosbags``' deserialiser). Encodings read:
+
+  - ``evt3``: Prophesee EVT 3.0 words (16-bit little-endian) exactly as the Metavision SDK
+    delivers them; ``metavision_driver`` copies the SDK's raw buffers one after the other into
+    the packets, so the packets of a topic are one continuous EVT 3.0 stream, split anywhere
+    between words (also inside a vector or between TIME_HIGH and TIME_LOW). They are decoded
+    by :func:`~evcollide.host.readers.evt.decode_evt3_indexed` with its state carried from
+    packet to packet (the C++ decoder of ``event_camera_codecs`` likewise keeps one decoder,
+    with its time, row and vector base, per topic), several packets at a time: the events are
+    those of the concatenated payloads, whatever the split. ``time_base`` is unused for evt3
+    (the driver writes 0) and ``is_bigendian`` is ignored (EVT 3.0 is little-endian). All of
+    evt.py's rules hold: nothing before the first TIME_HIGH, trigger (EXT_TRIGGER) and other
+    non-CD words skipped and counted in ``counters``.
+  - ``mono``: 8 bytes an event, a 64-bit word in the byte order of ``is_bigendian``: bit 63
+    polarity (1 = ON), bits 48..62 y, bits 32..47 x, bits 0..31 ``dt`` in nanoseconds.
+
+  Time (the rule of the ros-event-camera tools, so that a ``sensor_msgs/Imu`` stamped on the
+  ROS clock lines up as it does for EventArray bags; the sensor clock itself never reaches
+  ``t``): ``header.stamp`` is the host's ROS time when the packet's first data arrived.
+
+  - ``evt3``: per packet, ``t = stamp_us + (s - s0)``, where ``s`` is the event's decoded
+    sensor time (microseconds, 24-bit wraps counted across the whole topic), ``s0`` that of the
+    packet's first CD event and ``stamp_us = stamp.sec * 1e6 + stamp.nsec // 1000``. This is
+    what ``event_camera_tools``' republish node computes when it turns packets decoded by
+    ``event_camera_codecs`` into ``dvs_msgs`` (it takes ``s0`` from the first CD or trigger
+    event; triggers are not decoded here), and what ``metavision_driver`` did itself for its
+    ``dvs_msgs`` output: the offset between sensor and ROS time is held constant within a
+    message. Host jitter of ``header.stamp`` can put the first events of a packet slightly
+    before the last ones of the previous packet; the windowing layer sorts that.
+  - ``mono``: ``t = (stamp_ns + dt) // 1000`` with ``stamp_ns = stamp.sec * 1e9 + stamp.nsec``,
+    the "best estimate ROS time" of the ``event_camera_msgs`` README (``time_base + dt`` would
+    be the sensor time).
+
+  Other encodings (``trigger``, ``libcaer``, ``libcaer_cmp``, ...) are refused with a message
+  naming the encoding, topic and message. Frame size: the first packet's ``width`` and
+  ``height``. Sources: ``event_camera_msgs`` (msg/EventPacket.msg and README.md, encodings),
+  ``event_camera_codecs`` (evt3_decoder.h, mono_decoder.h), ``event_camera_tools``
+  (message_maker.h, republish), ``event_camera_py`` (README, "About timestamps") and
+  ``metavision_driver`` (rawDataCallback), all under https://github.com/ros-event-camera.
 * **Origin** of an event: its 0-based index among the topic's events (``file: event N``).
 * **Frame size**: the first event message with non-zero ``width`` and ``height``, else the
   first ``sensor_msgs/CameraInfo``.
@@ -31,26 +77,35 @@ Mitrokhin et al. 2018 whose DAVIS240B quadrotor sequences the dissertation start
   order of RPG's calib.txt). Without CameraInfo, the frame size alone.
 
 Bad input (a truncated or corrupt bag, no event topic, a message whose length does not match
-its events): :class:`~evcollide.host.errors.InputError` naming the bag, and the topic and
-message where it lies, after the events before it have been yielded.
+its events, an EventPacket whose payload is cut, not whole EVT 3.0 words or mono records, or of
+an encoding not read): :class:`~evcollide.host.errors.InputError` naming the bag, and the topic
+and message where it lies, after the events before it have been yielded.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
 from evcollide.golden.types import EVENT_DTYPE, Camera, Imu
 from evcollide.host.errors import InputError
 from evcollide.host.readers.base import DEFAULT_CHUNK_EVENTS, EventChunk, Recording
+from evcollide.host.readers.evt import DecodeCounters, Evt3State, decode_evt3_indexed
 
-__all__ = ["ROSBAG1_MAGIC", "EVENT_MSGTYPES", "RosbagRecording", "is_rosbag"]
+__all__ = ["ROSBAG1_MAGIC", "EVENT_MSGTYPES", "ARRAY_MSGTYPES", "PACKET_MSGTYPE",
+           "PACKET_ENCODINGS", "RosbagRecording", "is_rosbag"]
 
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
-#: Event message types read (both ``Header, height, width, Event[]`` with the same Event).
-EVENT_MSGTYPES = ("dvs_msgs/msg/EventArray", "prophesee_event_msgs/msg/EventArray")
+#: Event array types (both ``Header, height, width, Event[]`` with the same Event).
+ARRAY_MSGTYPES = ("dvs_msgs/msg/EventArray", "prophesee_event_msgs/msg/EventArray")
+#: The ros-event-camera drivers' packet of encoded events.
+PACKET_MSGTYPE = "event_camera_msgs/msg/EventPacket"
+#: Event message types read.
+EVENT_MSGTYPES = ARRAY_MSGTYPES + (PACKET_MSGTYPE,)
+#: ``EventPacket.encoding`` values decoded (see the module docstring).
+PACKET_ENCODINGS = ("evt3", "mono")
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 CAMINFO_MSGTYPE = "sensor_msgs/msg/CameraInfo"
 STANDARD_GRAVITY = 9.80665
@@ -72,6 +127,24 @@ _ROS2_FIRST = np.dtype([("x", "<u2"), ("y", "<u2"), ("sec", "<u4"), ("nsec", "<u
 # Definitions registered for ROS 2 bags, whose standard type store lacks the event packages.
 _EVENT_MSG = "uint16 x\nuint16 y\nbuiltin_interfaces/Time ts\nbool polarity\n"
 _ARRAY_MSG = "std_msgs/Header header\nuint32 height\nuint32 width\n{pkg}/Event[] events\n"
+# event_camera_msgs/EventPacket (the same definition for ROS 1 and ROS 2).
+_PACKET_MSG = ("std_msgs/Header header\nuint32 height\nuint32 width\nuint64 seq\n"
+               "uint64 time_base\nstring encoding\nbool is_bigendian\nuint8[] events\n")
+# Payload bytes decoded at once: consecutive packets of one encoding are joined up to this.
+_BATCH_BYTES = 1 << 22
+
+
+class _Packet(NamedTuple):
+    """The fields of one EventPacket that the reader uses; ``events``: the payload bytes."""
+
+    stamp_sec: int
+    stamp_nsec: int
+    height: int
+    width: int
+    time_base: int
+    encoding: str
+    is_bigendian: bool
+    events: memoryview
 
 
 def is_rosbag(path: str | Path) -> bool:
@@ -121,6 +194,91 @@ def _us(sec, nsec) -> np.ndarray:
     return np.asarray(sec, dtype=np.int64) * 1_000_000 + np.asarray(nsec, dtype=np.int64) // 1000
 
 
+class _Cursor:
+    """Reads the fields of a serialised message in order; a field past the end raises
+    ValueError with the byte offset and the field's name. ``aligned`` (CDR): primitives are
+    aligned to their size, counted from ``base``, the first byte after the encapsulation
+    header."""
+
+    def __init__(self, raw, order: str, base: int = 0, aligned: bool = False):
+        self.buf = memoryview(raw).cast("B")
+        self.order, self.base, self.aligned = order, base, aligned
+        self.off = base
+
+    def _take(self, size: int, name: str, align: bool = True) -> memoryview:
+        """``size`` bytes; a primitive of 2, 4 or 8 bytes first aligned to its size (CDR),
+        byte content (``align`` False) never."""
+        if align and self.aligned and size in (2, 4, 8):
+            self.off += -(self.off - self.base) % size
+        end = self.off + size
+        if end > len(self.buf):
+            raise ValueError(f"truncated at byte {len(self.buf)}, inside {name} "
+                             f"(bytes {self.off}..{end - 1})")
+        out = self.buf[self.off:end]
+        self.off = end
+        return out
+
+    def uint(self, size: int, name: str) -> int:
+        return int.from_bytes(self._take(size, name), "little" if self.order == "<" else "big")
+
+    def sint32(self, name: str) -> int:
+        return int.from_bytes(self._take(4, name), "little" if self.order == "<" else "big",
+                              signed=True)
+
+    def string(self, name: str, nul: bool) -> str:
+        n = self.uint(4, f"the length of {name}")
+        b = bytes(self._take(n, name, align=False)) if n else b""
+        if nul and b.endswith(b"\0"):
+            b = b[:-1]
+        return b.decode("utf-8", "replace")
+
+    def array(self, name: str) -> memoryview:
+        n = self.uint(4, f"the length of {name}")
+        if self.off + n > len(self.buf):
+            raise ValueError(f"truncated {name}: declares {n} bytes, "
+                             f"{len(self.buf) - self.off} present")
+        return self._take(n, name, align=False)
+
+
+def _packet_ros1(raw) -> _Packet:
+    """An EventPacket from its ROS 1 serialisation (packed little-endian, no padding, nothing
+    after the events); ValueError naming the fault."""
+    c = _Cursor(raw, "<")
+    c.uint(4, "header.seq")
+    sec, nsec = c.uint(4, "header.stamp"), c.uint(4, "header.stamp")
+    c.string("header.frame_id", nul=False)
+    height, width = c.uint(4, "height"), c.uint(4, "width")
+    c.uint(8, "seq")
+    time_base = c.uint(8, "time_base")
+    encoding = c.string("encoding", nul=False)
+    big = c.uint(1, "is_bigendian") != 0
+    events = c.array("events")
+    if c.off != len(c.buf):
+        raise ValueError(f"{len(c.buf) - c.off} bytes after the events array")
+    return _Packet(sec, nsec, height, width, time_base, encoding, big, events)
+
+
+def _packet_ros2(raw) -> _Packet:
+    """An EventPacket from its ROS 2 serialisation (CDR: a 4-byte encapsulation header, then
+    the fields aligned to their size from there; either byte order; up to 3 bytes of padding
+    after the events); ValueError naming the fault."""
+    head = bytes(memoryview(raw).cast("B")[:4])
+    if len(head) < 4 or head[0] != 0 or head[1] not in (0, 1):
+        raise ValueError(f"not plain CDR (encapsulation header {head.hex(' ')})")
+    c = _Cursor(raw, "<" if head[1] == 1 else ">", base=4, aligned=True)
+    sec, nsec = c.sint32("header.stamp"), c.uint(4, "header.stamp")
+    c.string("header.frame_id", nul=True)
+    height, width = c.uint(4, "height"), c.uint(4, "width")
+    c.uint(8, "seq")
+    time_base = c.uint(8, "time_base")
+    encoding = c.string("encoding", nul=True)
+    big = c.uint(1, "is_bigendian") != 0
+    events = c.array("events")
+    if len(c.buf) - c.off > 3:
+        raise ValueError(f"{len(c.buf) - c.off} bytes after the events array")
+    return _Packet(sec, nsec, height, width, time_base, encoding, big, events)
+
+
 class RosbagRecording(Recording):
     """A ROS 1 bag file or ROS 2 bag folder (see the module docstring). ``topic``: the event
     topic to read (default: the only one, else the first in name order)."""
@@ -144,7 +302,7 @@ class RosbagRecording(Recording):
                                  f"{self._topic_list()}")
             if self.topics[topic] not in EVENT_MSGTYPES:
                 raise InputError(f"{self.path}: topic {topic!r} is {self.topics[topic]}, not "
-                                 f"an event array ({', '.join(EVENT_MSGTYPES)})")
+                                 f"an event topic ({', '.join(EVENT_MSGTYPES)})")
             self.topic = topic
         elif events:
             self.topic = events[0]
@@ -152,6 +310,9 @@ class RosbagRecording(Recording):
             raise InputError(f"{self.path}: no event topic ({', '.join(EVENT_MSGTYPES)}); "
                              f"topics: {self._topic_list()}")
         self.event_topics = events
+        self.packets = self.topics[self.topic] == PACKET_MSGTYPE
+        #: EVT 3.0 decoder counters of the last ``chunks()`` pass (EventPacket evt3 topics).
+        self.counters = DecodeCounters()
         self._imu: Imu | None = None
         self._camera_info = None
         self._typestore = None
@@ -177,10 +338,11 @@ class RosbagRecording(Recording):
             from rosbags.typesys import Stores, get_types_from_msg, get_typestore
             store = get_typestore(Stores.ROS2_HUMBLE if self.ros2 else Stores.ROS1_NOETIC)
             add = {}
-            for mt in EVENT_MSGTYPES:
+            for mt in ARRAY_MSGTYPES:
                 pkg = mt.split("/")[0]
                 add.update(get_types_from_msg(_EVENT_MSG, f"{pkg}/msg/Event"))
                 add.update(get_types_from_msg(_ARRAY_MSG.format(pkg=pkg), mt))
+            add.update(get_types_from_msg(_PACKET_MSG, PACKET_MSGTYPE))
             store.register(add)
             self._typestore = store
         return self._typestore
@@ -196,16 +358,23 @@ class RosbagRecording(Recording):
             conns = [c for c in r.connections if c.topic == topic]
             it = r.messages(connections=conns)
             index = 0
-            while True:
-                try:
-                    _, _, raw = next(it)
-                except StopIteration:
-                    return
-                except Exception as e:
-                    raise InputError(f"{self.path}: {topic} message {index}: cannot read "
-                                     f"({_reason(e)})") from None
-                yield index, raw
-                index += 1
+            try:
+                while True:
+                    try:
+                        _, _, raw = next(it)
+                    except StopIteration:
+                        return
+                    except Exception as e:
+                        raise InputError(f"{self.path}: {topic} message {index}: cannot read "
+                                         f"({_reason(e)})") from None
+                    yield index, raw
+                    index += 1
+            finally:
+                # rosbags' message iterator first (a ROS 2 sqlite3 reader cannot be closed
+                # while its query is open), then the reader
+                close = getattr(it, "close", None)
+                if close is not None:
+                    close()
 
     # ------------------------------------------------------------------ events
 
@@ -252,6 +421,114 @@ class RosbagRecording(Recording):
         for index, raw in self._messages(self.topic):
             yield decode(raw, index)
 
+    # ------------------------------------------------------------------ event packets
+
+    def _packet(self, raw, index: int) -> _Packet:
+        """The fields of one serialised EventPacket, its encoding and payload length checked;
+        InputError naming the message."""
+        where = f"{self.path}: {self.topic} message {index}"
+        try:
+            pkt = _packet_ros2(raw) if self.ros2 else _packet_ros1(raw)
+        except ValueError as e:
+            pkt = self._packet_deserialized(raw) if self.ros2 else None
+            if pkt is None:
+                raise InputError(f"{where}: {e} (not an event_camera_msgs/EventPacket)"
+                                 ) from None
+        if pkt.encoding not in PACKET_ENCODINGS:
+            raise InputError(f"{where}: encoding {pkt.encoding!r} is not supported "
+                             f"(supported: {', '.join(PACKET_ENCODINGS)})")
+        size, what = (2, "16-bit EVT 3.0 words") if pkt.encoding == "evt3" else \
+            (8, "8-byte mono events")
+        if len(pkt.events) % size:
+            raise InputError(f"{where}: {pkt.encoding} payload of {len(pkt.events)} bytes is "
+                             f"not a whole number of {what} (truncated)")
+        return pkt
+
+    def _packet_deserialized(self, raw) -> _Packet | None:
+        """rosbags' reading of a ROS 2 EventPacket that the NumPy parser refused, or None."""
+        try:
+            m = self._deserialize(bytes(raw), PACKET_MSGTYPE)
+        except Exception:
+            return None
+        events = memoryview(np.asarray(m.events, dtype=np.uint8).tobytes())
+        return _Packet(int(m.header.stamp.sec), int(m.header.stamp.nanosec), int(m.height),
+                       int(m.width), int(m.time_base), str(m.encoding), bool(m.is_bigendian),
+                       events)
+
+    def _decode_packets(self, batch: list[_Packet], state: Evt3State
+                        ) -> tuple[np.ndarray, Evt3State]:
+        """Events of consecutive packets of one encoding (and, for mono, one byte order), with
+        the ROS-time mapping of the module docstring; ``state``: the EVT 3.0 decoder's, carried
+        in from the packets before."""
+        nbytes = np.array([len(p.events) for p in batch], dtype=np.int64)
+        sec = np.array([p.stamp_sec for p in batch], dtype=np.int64)
+        nsec = np.array([p.stamp_nsec for p in batch], dtype=np.int64)
+        joined = b"".join(p.events for p in batch)
+        if batch[0].encoding == "evt3":
+            nwords = nbytes // 2
+            starts = np.cumsum(nwords) - nwords           # first word of each packet
+            ev, wi, state, cnt = decode_evt3_indexed(np.frombuffer(joined, "<u2"), state)
+            self.counters = self.counters + cnt
+            if ev.shape[0]:
+                pk = np.searchsorted(starts, wi, side="right") - 1   # packet of each event
+                first = np.empty(pk.shape[0], dtype=bool)
+                first[0] = True
+                first[1:] = pk[1:] != pk[:-1]             # each packet's first CD event
+                s0 = ev["t"][first][np.cumsum(first) - 1]
+                ev["t"] = _us(sec, nsec)[pk] + (ev["t"] - s0)
+            return ev, state
+        w = np.frombuffer(joined, ">u8" if batch[0].is_bigendian else "<u8")
+        pk = np.repeat(np.arange(len(batch)), nbytes // 8)
+        ev = np.empty(w.shape[0], dtype=EVENT_DTYPE)
+        ev["t"] = ((sec * 1_000_000_000 + nsec)[pk] + (w & 0xFFFFFFFF).astype(np.int64)) // 1000
+        ev["x"] = (w >> 32) & 0xFFFF
+        ev["y"] = (w >> 48) & 0x7FFF
+        ev["p"] = w >> 63
+        return ev, state
+
+    def _packet_arrays(self) -> Iterator[np.ndarray]:
+        """Events of the topic's EventPacket messages in bag order, decoded about
+        ``_BATCH_BYTES`` of consecutive packets at a time; a bad message ends the stream with
+        its InputError after the events of the packets before it."""
+        self.counters = DecodeCounters()
+        state = Evt3State()
+        batch: list[_Packet] = []
+        have = 0
+
+        def key(p: _Packet):
+            return p.encoding, p.encoding == "mono" and p.is_bigendian
+
+        it = self._messages(self.topic)
+        try:
+            while True:
+                try:
+                    index, raw = next(it)
+                    pkt = self._packet(raw, index)
+                except StopIteration:
+                    break
+                except InputError:
+                    if batch:
+                        ev, state = self._decode_packets(batch, state)
+                        yield ev
+                    raise
+                if batch and (have >= _BATCH_BYTES or key(pkt) != key(batch[0])):
+                    ev, state = self._decode_packets(batch, state)
+                    yield ev
+                    batch, have = [], 0
+                batch.append(pkt)
+                have += len(pkt.events)
+            if batch:
+                yield self._decode_packets(batch, state)[0]
+        finally:
+            it.close()
+
+    def _event_arrays(self) -> Iterator[np.ndarray]:
+        if self.packets:
+            yield from self._packet_arrays()
+        else:
+            for ev, _, _ in self._arrays():
+                yield ev
+
     def chunks(self, chunk_events: int = DEFAULT_CHUNK_EVENTS) -> Iterator[EventChunk]:
         n = int(chunk_events)
         if n <= 0:
@@ -259,7 +536,17 @@ class RosbagRecording(Recording):
         pend: list[np.ndarray] = []
         have = 0
         done = 0
-        for ev, _, _ in self._arrays():
+        arrays = self._event_arrays()
+        while True:
+            try:
+                ev = next(arrays)
+            except StopIteration:
+                break
+            except InputError:
+                if have:        # the events before the bad message, then its error
+                    cat = np.concatenate(pend)
+                    yield EventChunk(cat, np.arange(done, done + have, dtype=np.int64))
+                raise
             pend.append(ev)
             have += ev.shape[0]
             while have >= n:
@@ -278,10 +565,21 @@ class RosbagRecording(Recording):
     # ------------------------------------------------------------------ frame, IMU, camera
 
     def _frame_size(self) -> tuple[int | None, int | None]:
-        for ev, h, w in self._arrays():
-            if h > 0 and w > 0:
-                return w, h
-            break
+        if self.packets:
+            msgs = self._messages(self.topic)
+            try:
+                for index, raw in msgs:
+                    pkt = self._packet(raw, index)  # an encoding not read fails here already
+                    if pkt.height > 0 and pkt.width > 0:
+                        return pkt.width, pkt.height
+                    break
+            finally:
+                msgs.close()
+        else:
+            for ev, h, w in self._arrays():
+                if h > 0 and w > 0:
+                    return w, h
+                break
         info = self._info()
         if info is not None:
             return int(info.width), int(info.height)
