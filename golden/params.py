@@ -57,6 +57,11 @@ class AlgorithmParams:
       events of the window lock to the period of 100 / 120 Hz light with ``R >= flicker_lock``
       over at least 2.5 periods (a lamp or a screen, :mod:`evcollide.host.flicker`); host-side,
       after the clustering, like ``min_extent``: no part of the golden model or the RTL.
+    - ``flicker_filter_us``: ``None`` (off) or a tolerance in microseconds: the host drops, before
+      the pipeline, every event whose pixel fired with its polarity one and two periods of 100
+      or 120 Hz light before it within the tolerance (a room lit by flickering lamps:
+      :class:`evcollide.host.flicker.FlickerFilter`); host-side, no part of the golden model or
+      the RTL.
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
       halves the longest rotation an event is warped over, which keeps the hardware's one
@@ -81,6 +86,7 @@ class AlgorithmParams:
     min_extent: int = 5
     warp_reference: str = "start"
     flicker_lock: float | None = None
+    flicker_filter_us: int | None = None
 
     def __post_init__(self):
         if int(self.window_us) <= 0:
@@ -105,6 +111,11 @@ class AlgorithmParams:
         if self.flicker_lock is not None and not 0.0 < float(self.flicker_lock) <= 1.0:
             raise ValueError(f"flicker_lock must be None or in (0, 1], not "
                              f"{self.flicker_lock!r}")
+        f = self.flicker_filter_us
+        if f is not None and (isinstance(f, bool) or not isinstance(f, int)
+                              or not 0 < f < 4166):
+            raise ValueError(f"flicker_filter_us must be None or an integer in 1..4165 (below "
+                             f"half of the 8.33 ms period), not {f!r}")
         if self.warp_reference not in WARP_REFERENCES:
             raise ValueError(f"warp_reference must be one of {', '.join(WARP_REFERENCES)}, "
                              f"not {self.warp_reference!r}")
@@ -145,10 +156,13 @@ PROFILES: dict[str, AlgorithmParams] = {
     # (docs/evaluation.md, "Background activity": the noise the default holds doubles).
     # Detections of a flickering lamp or screen (events locked to 100 / 120 Hz light, R >= 0.8:
     # a box of lamp events alone, not a lamp merged with a moving object) are dropped by the
-    # host after the clustering (host/flicker.py; docs/evaluation.md, "Flicker").
+    # host after the clustering (host/flicker.py; docs/evaluation.md, "Flicker"), and before
+    # the pipeline every event whose pixel fired one and two periods of that light before it
+    # (within 0.5 ms: a room lit by flickering lamps, where each surface has its own phase).
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="close_open", support=1, eps=20.0,
-                               warp_reference="centre", flicker_lock=0.8),
+                               warp_reference="centre", flicker_lock=0.8,
+                               flicker_filter_us=500),
     # docs/evaluation.md, "Two regimes": the best single profile found for a ROTATING camera
     # (fast textured objects) with the hardware's levers: 20 ms windows, the time test at
     # min(-1 + 50|omega|, 0.15) (the count mask only while still) with at least 3 events a

@@ -124,6 +124,10 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g.add_argument("--flicker-lock", default=None, metavar="R|none",
                    help="drop detections whose events lock to 100 / 120 Hz light with R >= "
                         "this (a lamp, a screen; the default profile's 0.8); none keeps them")
+    g.add_argument("--flicker-filter", dest="flicker_filter_us", default=None, metavar="US|none",
+                   help="drop events whose pixel fired one and two periods of 100 / 120 Hz "
+                        "light before them, within US microseconds (a room lit by flickering "
+                        "lamps; the default profile's 500); none keeps them")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
     g.add_argument("--cluster", default="fast",
                    help="fast (exact DBSCAN fast path), sklearn, optics, meanshift or kmeans")
@@ -185,10 +189,15 @@ def _params(args):
             ("--threshold-cap", "threshold_cap", lambda v: -1.0 <= v <= 1.0,
              "a number in [-1, 1] or none"),
             ("--gate-rad-s", "gate_rad_s", lambda v: np.isfinite(v) and v > 0,
-             "a positive number or none")):
+             "a positive number or none"),
+            ("--flicker-filter", "flicker_filter_us",
+             lambda v: np.isfinite(v) and v == int(v) and 0 < v < 4166,
+             "a whole number of microseconds in 1..4165 or none")):
         text = getattr(args, field, None)
         if text is not None:
-            params = params.replace(**{field: _number_or_none(option, text, ok, what)})
+            v = _number_or_none(option, text, ok, what)
+            params = params.replace(**{field: int(v) if field == "flicker_filter_us"
+                                       and v is not None else v})
     ref = getattr(args, "warp_reference", None)
     if ref is not None:
         if ref not in WARP_REFERENCES:

@@ -105,8 +105,9 @@ def future_config(args, camera, params) -> dict:
                                 f"microseconds, not {act}")
     if pol is not None and pol not in (0, 1):
         raise InputError.option("--polarity", f"must be 0 or 1, not {pol}")
-    filt = EventFilter(camera.width, camera.height, act, pol) if (act or pol is not None) \
-        else None
+    flick = params.flicker_filter_us
+    filt = EventFilter(camera.width, camera.height, act, pol, flick) \
+        if (act or pol is not None or flick) else None
     adaptive = None
     target = getattr(args, "adaptive_window", None)
     if target is not None:
@@ -280,7 +281,8 @@ def _profile_overrides(params, items, option: str):
                                     f"{', '.join(kinds)}, not {item!r}")
         current = getattr(params, key)
         try:
-            if text.lower() == "none" and key in ("threshold_cap", "gate_rad_s"):
+            if text.lower() == "none" and key in ("threshold_cap", "gate_rad_s", "flicker_lock",
+                                                   "flicker_filter_us"):
                 value = None
             elif isinstance(current, str):
                 value = text

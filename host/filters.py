@@ -10,7 +10,8 @@
   last events of the one before.
 * :func:`polarity_filter`: keep only events of one polarity (reference [45]: "only positive or
   negative events are processed, never both").
-* :class:`EventFilter`: the chain the runner applies to every window (activity, then polarity).
+* :class:`EventFilter`: the chain the runner applies to every window (flicker, activity, then
+  polarity; the flicker filter is :class:`evcollide.host.flicker.FlickerFilter`).
 * :func:`add_background_activity`: the opposite, for robustness studies: a recording's chunks
   with Poisson background activity added (``evaluate --add-noise-hz``).
 
@@ -111,11 +112,14 @@ def polarity_filter(events: np.ndarray, polarity: int) -> np.ndarray:
 
 class EventFilter:
     """The host-side filters of one run, applied to each window's events in order: the
-    activity filter (``activity_us`` > 0) and then the polarity filter (``polarity`` 0 or 1).
-    ``seen`` / ``kept`` count events over the run."""
+    flicker filter (``flicker_us``, its tolerance), the activity filter (``activity_us`` > 0)
+    and then the polarity filter (``polarity`` 0 or 1). ``seen`` / ``kept`` count events over
+    the run."""
 
     def __init__(self, width: int, height: int, activity_us: int | None = None,
-                 polarity: int | None = None):
+                 polarity: int | None = None, flicker_us: int | None = None):
+        from evcollide.host.flicker import FlickerFilter
+        self.flicker = FlickerFilter(width, height, flicker_us) if flicker_us else None
         self.activity = ActivityFilter(width, height, activity_us) if activity_us else None
         if polarity is not None and polarity not in (0, 1):
             raise ValueError(f"polarity must be 0 or 1, not {polarity!r}")
@@ -124,10 +128,13 @@ class EventFilter:
         self.kept = 0
 
     def __bool__(self) -> bool:
-        return self.activity is not None or self.polarity is not None
+        return (self.flicker is not None or self.activity is not None
+                or self.polarity is not None)
 
     def describe(self) -> str:
         parts = []
+        if self.flicker is not None:
+            parts.append(f"flicker {self.flicker.tol_us} us")
         if self.activity is not None:
             parts.append(f"activity {self.activity.dt_us} us")
         if self.polarity is not None:
@@ -137,6 +144,8 @@ class EventFilter:
     def __call__(self, events: np.ndarray) -> np.ndarray:
         self.seen += int(events.shape[0])
         out = events
+        if self.flicker is not None:
+            out = self.flicker(out)
         if self.activity is not None:
             out = self.activity(out)
         if self.polarity is not None:

@@ -36,6 +36,13 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
    a detection on it is neither demanded nor a false alarm. A moving object's events are
    spread over the period (``R`` about ``1 / sqrt(n)``); one seen only for a moment (its
    events within a few milliseconds) fails the span test and stays an object.
+   Before step 1 (session 9), the events that :class:`evcollide.host.flicker.FlickerFilter`
+   calls flicker (their pixel fired with their polarity in two of the four periods of that
+   light before them, within ``flicker_filter_us``, 500 us; None: off) are dropped, and so
+   is every event of a pixel where such events are at least half of its events in windows
+   k-1..k+1 (the light the test let through). A room lit by flickering lamps, where every
+   bright surface fires at its own phase and their union does not lock, would otherwise be
+   one group with the objects in front of it.
 
 Every other box is "moving" (the camera is static). This is a truth for *static-camera* recordings
 only: with a moving camera every edge of the scene fires and becomes an "object".
@@ -52,7 +59,7 @@ from typing import Iterator
 
 import numpy as np
 
-from evcollide.host.flicker import FLICKER_PERIODS_US, is_flicker
+from evcollide.host.flicker import FLICKER_PERIODS_US, FlickerFilter, is_flicker
 from evcollide.host.metrics import BoxT
 
 __all__ = ["TruthParams", "link_grow", "noise_level", "poisson_minimum", "support_minimums",
@@ -73,6 +80,7 @@ class TruthParams:
     flicker_lock: float = 0.6
     flicker_periods: float = 2.5
     flicker_periods_us: tuple = FLICKER_PERIODS_US
+    flicker_filter_us: int | None = 500
 
     def tail(self, pixels: int) -> float:
         """The per-pixel tail for a frame of ``pixels``: ``noise_tail`` up to 320 x 240,
@@ -242,17 +250,41 @@ def iter_recording_truth(windows, width: int, height: int,
                          params: TruthParams = TruthParams()) -> Iterator[list[BoxT]]:
     """Truth boxes per window of an iterator of windows (objects with ``.events``, in order,
     consecutive), one list per window; holds three windows of events at a time."""
-    buf: deque = deque()
-    it = iter(windows)
-    prev = None
-    for win in it:
-        buf.append(win.events)
-        if len(buf) == 2:
-            yield window_truth(buf[0], [buf[1]] if prev is None else [prev, buf[1]], width,
-                               height, params)
-            prev = buf.popleft()
-    if buf:
-        yield window_truth(buf[0], [] if prev is None else [prev], width, height, params)
+    flick = (FlickerFilter(width, height, params.flicker_filter_us, params.flicker_periods_us)
+             if params.flicker_filter_us else None)
+    buf: deque = deque()                     # (events, flicker flags) of windows k-1, k, k+1
+
+    def truth(own: int) -> list[BoxT]:
+        kept = _without_flicker(list(buf), width, height)
+        return window_truth(kept[own], kept[:own] + kept[own + 1:], width, height, params)
+
+    first = True
+    for win in windows:
+        ev = win.events
+        buf.append((ev, flick.flicker(ev) if flick is not None else None))
+        if len(buf) == 2 and first:                  # window 0, its context window 1
+            yield truth(0)
+            first = False
+        elif len(buf) == 3:
+            yield truth(1)
+            buf.popleft()
+    if buf:                                          # the last window (or the only one)
+        yield truth(len(buf) - 1)
+
+
+def _without_flicker(parts, width: int, height: int) -> list[np.ndarray]:
+    """The events of ``parts`` (``(events, flags)`` of consecutive windows; flags None: no
+    filter) less the flicker filter's events and every event of a pixel where they are at
+    least half of that pixel's events in ``parts`` (a lit pixel's light that the test let
+    through: a period it missed, a phase outside the tolerance)."""
+    if parts[0][1] is None:
+        return [ev for ev, _ in parts]
+    addr = [ev["y"].astype(np.int64) * width + ev["x"].astype(np.int64) for ev, _ in parts]
+    total = sum(np.bincount(a, minlength=width * height) for a in addr)
+    lit = sum(np.bincount(a[f], minlength=width * height) for a, (_, f) in zip(addr, parts))
+    bad = 2 * lit >= np.maximum(total, 1)
+    bad &= lit > 0
+    return [ev[~f & ~bad[a]] for a, (ev, f) in zip(addr, parts)]
 
 
 def recording_truth(rec, window_us: int, width: int, height: int,

@@ -8,14 +8,17 @@ pixels, file format), static-camera scenes at the scale that sensor sees them (a
 walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, the walker with
 1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, a faint one
 (clothes of low contrast against the background), the walker with an uncalibrated gyro
-reading 2 deg/s at rest, and the walker beside a lamp flickering at 100 Hz), rendered by ``evcollide.host.synth`` and written with faery
+reading 2 deg/s at rest, the walker beside a lamp flickering at 100 Hz, and the walker in a
+room whose lamps flicker at 120 Hz with the light of a sine), rendered by
+``evcollide.host.synth`` and written with faery
 (AEDAT4, EVT 2.0, EVT 3.0; DAVIS240 as ``t_us x y p`` text) without their exact truth, the
 gyro beside them as ``t_us gx gy gz`` text. Each file then goes through what a user runs,
 ``evcollide evaluate --recording FILE --imu FILE.imu.txt --profile default,dissertation``:
 the reader of its format, the event truth (``host/realtruth.py``) and the metrics; the event
 truth is also scored against the scene's exact boxes (``event_truth_vs_exact``).
 Variants: ``walk_2hz`` also with ``--no-support-auto``, ``walk_bias`` with ``--gyro-bias
-none``, ``far`` with ``--no-binning-auto``, every scene with ``--support 2`` (``--support2``).
+none``, ``far`` with ``--no-binning-auto``, ``walk_lit`` with ``--flicker-filter none``, every
+scene with ``--support 2`` (``--support2``).
 
     python scripts/sensor_matrix.py [--sensor NAME ...] [--scene NAME ...] [--duration 1]
         [--seed 7] [--out DIR] [--json OUT] [--support2] [--noise-hz Z] [--also 'ARGS' ...]
@@ -75,7 +78,8 @@ def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
 def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]:
     """The scene's objects at sensor ``s``'s scale, and its noise rate per pixel (Hz)."""
     f = s.focal_px
-    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_bias", "walk_flicker"):
+    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_bias", "walk_flicker",
+                 "walk_lit"):
         objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s),)
     elif scene == "far":
         objs = (_person(f, 12.0, 1.0, 0.3, 0.5, 1.0, s),)
@@ -98,38 +102,28 @@ def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]
 
 
 SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz", "walk_bias",
-          "walk_flicker")
+          "walk_flicker", "walk_lit")
 
 #: The gyro's zero-rate offset (rad/s, IMU frame): the synthetic default (0.6 deg/s), and an
 #: uncalibrated MEMS gyro's 2 deg/s for ``walk_bias``.
 BIAS = {"walk_bias": (0.01, 0.035, -0.01)}
 
 
-class WithLamp(SyntheticRecording):
-    """The scene with a lamp flickering at 100 Hz in view (50 Hz mains): a square of 0.2 m at
-    3 m, up and to the right of the walker, every pixel firing two ON events as the light
-    rises and two OFF as it falls (0.3 ms of jitter). Not a moving object: the exact truth has
-    no box for it, the event truth an ignore box (host/realtruth.py, step 4)."""
+class _WithLight(SyntheticRecording):
+    """The scene with events of mains light added (label -2: not a moving object; the exact
+    truth has no box for them, the event truth drops or ignores them)."""
+
+    def light_events(self, t0: int, t1: int) -> list[np.ndarray]:
+        raise NotImplementedError
 
     def labelled_chunks(self, chunk_events=1 << 18):
-        from evcollide.golden.types import make_events
         parts, labs = [], []
         for c, lab in super().labelled_chunks(chunk_events):
             parts.append(c.events)
             labs.append(lab)
         ev = np.concatenate(parts)
-        c = self.config
-        size = max(4, int(round(c.fx * 0.2 / 3.0)))
-        r0, c0 = int(0.15 * c.height), int(0.8 * c.width) - size
-        ys, xs = np.mgrid[r0:r0 + size, c0:c0 + size]
-        rng = np.random.default_rng([c.seed, 99])
-        t0, t1, lamp = int(ev["t"][0]), int(ev["t"][-1]), []
-        for k in range((t1 - t0) // 10_000):
-            for phase, pol in ((0, 1), (5_000, 0)):
-                for _ in range(2):
-                    t = t0 + k * 10_000 + phase + rng.integers(0, 300, xs.size)
-                    lamp.append(make_events(t, xs.ravel(), ys.ravel(), pol))
-        all_ev = np.concatenate([ev, *lamp])
+        light = self.light_events(int(ev["t"][0]), int(ev["t"][-1]))
+        all_ev = np.concatenate([ev, *light])
         all_lab = np.concatenate([*labs, np.full(all_ev.shape[0] - ev.shape[0], -2,
                                                  dtype=labs[0].dtype)])
         order = np.argsort(all_ev["t"], kind="stable")
@@ -139,6 +133,62 @@ class WithLamp(SyntheticRecording):
             yield (EventChunk(all_ev[k:k + chunk_events],
                               np.arange(k, min(k + chunk_events, all_ev.shape[0]),
                                         dtype=np.int64)), all_lab[k:k + chunk_events])
+
+
+class WithLamp(_WithLight):
+    """The scene with a lamp flickering at 100 Hz in view (50 Hz mains): a square of 0.2 m at
+    3 m, up and to the right of the walker, every pixel firing two ON events as the light
+    rises and two OFF as it falls (0.3 ms of jitter)."""
+
+    def light_events(self, t0, t1):
+        from evcollide.golden.types import make_events
+        c = self.config
+        size = max(4, int(round(c.fx * 0.2 / 3.0)))
+        r0, c0 = int(0.15 * c.height), int(0.8 * c.width) - size
+        ys, xs = np.mgrid[r0:r0 + size, c0:c0 + size]
+        rng = np.random.default_rng([c.seed, 99])
+        lamp = []
+        for k in range((t1 - t0) // 10_000):
+            for phase, pol in ((0, 1), (5_000, 0)):
+                for _ in range(2):
+                    t = t0 + k * 10_000 + phase + rng.integers(0, 300, xs.size)
+                    lamp.append(make_events(t, xs.ravel(), ys.ravel(), pol))
+        return lamp
+
+
+class WithLitRoom(_WithLight):
+    """The scene lit by lamps on 60 Hz mains whose light follows a sine at 120 Hz: the bright
+    surfaces (a sixth of the frame, in patches) flicker (also where the walker passes in front:
+    no occlusion), the walker's clothes do not. Each lit
+    pixel fires one ON event per period at its own phase in the rising half (drawn with the
+    density of a sine's level crossings, proportional to its slope) and one OFF half a period
+    later, 0.15 ms of jitter, and misses a period in ten: events spread over the period, so a
+    lock of phases (``host.flicker.flicker_lock``) over many pixels is low."""
+
+    period_us = 1e6 / 120
+
+    def light_events(self, t0, t1):
+        from evcollide.golden.types import make_events
+        c = self.config
+        rng = np.random.default_rng([c.seed, 120])
+        # patches: a smooth random field over the frame, its top sixth lit
+        gy, gx = max(2, c.height // 16), max(2, c.width // 16)
+        coarse = rng.standard_normal((gy, gx))
+        field = coarse[np.minimum(np.arange(c.height) * gy // c.height, gy - 1)][
+            :, np.minimum(np.arange(c.width) * gx // c.width, gx - 1)]
+        field = field + 0.4 * rng.standard_normal(field.shape)
+        ys, xs = np.nonzero(field >= np.quantile(field, 5 / 6))
+        # ON phase: the slope density of a sine over its rising half, arcsin of a uniform level
+        phase = (np.arcsin(rng.uniform(-1, 1, xs.size)) / np.pi) * (self.period_us / 2)
+        out = []
+        for k in range(int((t1 - t0) // self.period_us)):
+            base = t0 + k * self.period_us
+            for off, pol in ((0.0, 1), (self.period_us / 2, 0)):
+                fire = rng.random(xs.size) >= 0.1
+                t = base + self.period_us / 4 + off + phase + rng.normal(0, 150, xs.size)
+                t = np.clip(np.round(t), t0, t1).astype(np.int64)[fire]
+                out.append(make_events(t, xs[fire], ys[fire], pol))
+        return out
 
 
 def make(sensor: Sensor, scene: str, seed: int, duration_s: float,
@@ -155,7 +205,8 @@ def make(sensor: Sensor, scene: str, seed: int, duration_s: float,
                       gyro_bias_rad_s=BIAS.get(scene, (0.008, -0.005, 0.003)),
                       # one rendered frame per 0.5 px of the fastest object, at most 4 kHz
                       max_step_px=max(0.5, fast / 4000.0))
-    return WithLamp(cfg) if scene == "walk_flicker" else SyntheticRecording(cfg)
+    cls = {"walk_flicker": WithLamp, "walk_lit": WithLitRoom}.get(scene, SyntheticRecording)
+    return cls(cfg)
 
 
 def write(rec: SyntheticRecording, sensor: Sensor, path: Path) -> int:
@@ -241,7 +292,8 @@ def main(argv=None) -> int:
                 row.setdefault("notes", []).extend(run["notes"])
             variants = {"walk_2hz": [("default_k1", ("--no-support-auto",))],
                         "walk_bias": [("default_raw_gyro", ("--gyro-bias", "none"))],
-                        "far": [("default_bin1", ("--no-binning-auto",))]}
+                        "far": [("default_bin1", ("--no-binning-auto",))],
+                        "walk_lit": [("default_no_flicker_filter", ("--flicker-filter", "none"))]}
             todo = variants.get(scene, []) + ([("default_support2", ("--support", "2"))]
                                               if a.support2 else [])
             todo += [(f"default {extra}", tuple(extra.split())) for extra in a.also]

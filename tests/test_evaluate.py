@@ -250,8 +250,10 @@ def test_drop_flicker_detections(tmp_path, capsys):
     counts = {}
     for extra in ((), ("--flicker-lock", "none")):
         js = tmp_path / "d.json"
+        # the event filter off: it would take the lamp's events before the clustering
         assert main(["detect", str(path), "--format", "dissertation", "--frame", "160x120",
-                     "--quiet", "--json", str(js), *extra]) == 0, capsys.readouterr().err
+                     "--quiet", "--json", str(js), "--flicker-filter", "none", *extra]) == 0, \
+            capsys.readouterr().err
         doc = json.loads(js.read_text())
         counts[extra] = ([len(w["detections"]) for w in doc["windows"]],
                          doc["summary"]["flicker_dropped"])
@@ -261,6 +263,109 @@ def test_drop_flicker_detections(tmp_path, capsys):
     assert main(["detect", str(path), "--flicker-lock", "0"]) == 2
     assert "option --flicker-lock: must be a number in (0, 1] or none, not '0'" in \
         capsys.readouterr().err
+
+
+def _lit(rng, ys, xs, t0, t1, period_us, miss=0.0, jitter_us=150.0):
+    """Pixels ``(ys, xs)`` lit by light following a sine: each fires one ON a period at its own
+    phase in the rising half and one OFF half a period later, ``jitter_us`` of normal jitter,
+    missing a period with probability ``miss``."""
+    phase = np.arcsin(rng.uniform(-1, 1, xs.size)) / np.pi * period_us / 2
+    parts = []
+    for k in range(int((t1 - t0) // period_us)):
+        for off, pol in ((0.0, 1), (period_us / 2, 0)):
+            fire = rng.random(xs.size) >= miss
+            t = t0 + k * period_us + period_us / 4 + off + phase + rng.normal(0, jitter_us,
+                                                                             xs.size)
+            t = np.clip(np.round(t), t0, t1 - 1).astype(np.int64)
+            parts.append(make_events(t[fire], xs[fire], ys[fire], pol))
+    ev = np.concatenate(parts)
+    return ev[np.argsort(ev["t"], kind="stable")]
+
+
+def _windows_of(ev, window_us):
+    t0 = int(ev["t"][0])
+    k = (ev["t"].astype(np.int64) - t0) // window_us
+    return [ev[k == i] for i in range(int(k.max()) + 1)]
+
+
+def test_flicker_filter_drops_lit_pixels_keeps_moving_texture():
+    # a room lit at 120 Hz (a sine: every pixel at its own phase, so no lock over a group)
+    # and at 100 Hz; a textured blob moving over clean pixels. The filter drops nearly all
+    # light (a period missed in ten still caught: two of the four before), < 1 % of the
+    # blob's events (no period at a pixel); chunks cut anywhere give the same answer
+    from evcollide.host.flicker import FlickerFilter, flicker_lock
+    rng = np.random.default_rng(9)
+    ys, xs = np.mgrid[0:40, 0:60]
+    lit120 = _lit(rng, ys.ravel(), xs.ravel(), 0, 300_000, 1e6 / 120, miss=0.1)
+    lit100 = _lit(rng, ys.ravel() + 60, xs.ravel(), 0, 300_000, 10_000.0)
+    assert flicker_lock(lit120["t"], lit120["p"], 1e6 / 120) < 0.8     # the lock misses it
+    blob = np.concatenate([_blob(rng, 50, 80 + k, 30, 30, 400, k * 10_000, (k + 1) * 10_000)
+                           for k in range(30)])
+    ev = np.concatenate([lit120, lit100, blob])
+    label = np.concatenate([np.zeros(len(lit120) + len(lit100), bool), np.ones(len(blob), bool)])
+    order = np.argsort(ev["t"], kind="stable")
+    ev, label = ev[order], label[order]
+    f = FlickerFilter(160, 120)
+    flick = np.concatenate([f.flicker(w) for w in _windows_of(ev, 50_000)])
+    late = ev["t"] >= 40_000
+    assert flick[~label & late].mean() > 0.99, flick[~label & late].mean()
+    assert flick[label].mean() < 0.01, flick[label].mean()
+    # the stream's first four periods look forward: light caught from the first event
+    early = ev["t"] < 40_000
+    assert flick[~label & early].mean() > 0.98 and flick[label & early].mean() < 0.01
+    # cut anywhere after the first 50 ms (the forward look ends with the first call's events)
+    g = FlickerFilter(160, 120)
+    start = int(np.searchsorted(ev["t"], 50_000))
+    cuts = np.concatenate([[start], np.sort(rng.choice(np.arange(start + 1, len(ev)), 7,
+                                                       replace=False))])
+    assert np.array_equal(np.concatenate([g.flicker(c) for c in np.split(ev, cuts)]), flick)
+    h = FlickerFilter(160, 120)
+    kept = np.concatenate([h(w) for w in _windows_of(ev, 50_000)])
+    assert len(kept) == int((~flick).sum())
+    assert h.dropped == int(flick.sum()) == h.seen - len(kept)
+    with pytest.raises(ValueError, match="sorted by time"):
+        FlickerFilter(160, 120).flicker(ev[::-1])
+    with pytest.raises(ValueError, match="tol_us"):
+        FlickerFilter(160, 120, tol_us=5000)
+
+
+def test_flicker_filter_in_detect_and_truth(tmp_path, capsys):
+    # a lit room (120 Hz sine) with a blob moving in front of a clean part: the default drops
+    # the light's events before the pipeline (detect's filtered_out) and finds the blob alone;
+    # --flicker-filter none reports the light too. The event truth also drops them: one
+    # moving object a window and nothing else
+    from evcollide.host.convert import format_event_lines
+    from evcollide.host.metrics import split_truth
+    from evcollide.host.realtruth import TruthParams, iter_recording_truth
+    from evcollide.host.windows import Window
+    rng = np.random.default_rng(10)
+    ys, xs = np.mgrid[0:30, 100:160]
+    lit = _lit(rng, ys.ravel(), xs.ravel(), 0, 300_000, 1e6 / 120)
+    moving = np.concatenate([_blob(rng, 60, 10 + 2 * k, 20, 30, 300, k * 10_000,
+                                   (k + 1) * 10_000) for k in range(30)])
+    ev = np.concatenate([moving, lit])
+    ev = ev[np.argsort(ev["t"], kind="stable")]
+    path = tmp_path / "lit.txt"
+    path.write_bytes(format_event_lines(ev))
+    dets = {}
+    for extra in ((), ("--flicker-filter", "none")):
+        js = tmp_path / "d.json"
+        assert main(["detect", str(path), "--format", "dissertation", "--frame", "160x120",
+                     "--quiet", "--json", str(js), *extra]) == 0, capsys.readouterr().err
+        doc = json.loads(js.read_text())
+        dets[extra] = [[d["bbox"] for d in w["detections"]] for w in doc["windows"][1:]]
+    on, off = dets[()], dets[("--flicker-filter", "none")]
+    assert all(len(b) == 1 and 55 <= b[0][0] <= 65 for b in on), on
+    assert all(any(b[0] < 30 and b[1] >= 95 for b in w) for w in off), off
+    wins = [Window(i, 0, 0, w) for i, w in enumerate(_windows_of(ev, 50_000))]
+    truth = list(iter_recording_truth(wins, 160, 120))
+    assert all(len(b) == 1 and len(split_truth(b)[0]) == 1 for b in truth[1:]), truth
+    # without it the lit patch is a group of its own, an ignore box by its lock (R near pi / 4)
+    raw = list(iter_recording_truth(wins, 160, 120, TruthParams(flicker_filter_us=None)))
+    assert all(len(split_truth(b)[1]) == 1 for b in raw[1:]), raw
+    assert main(["detect", str(path), "--flicker-filter", "5000"]) == 2
+    assert ("option --flicker-filter: must be a whole number of microseconds in 1..4165 or "
+            "none, not '5000'") in capsys.readouterr().err
 
 
 def _noise(rng, rate_hz, t0, t1, width, height):

@@ -41,6 +41,22 @@ def test_sensor_matrix_formats_and_criterion(tmp_path):
             assert any("support filter k = 2" in n for n in noisy), (where, r["notes"])
 
 
+def test_sensor_matrix_lit_room(tmp_path):
+    # a DAVIS240 in a room lit at 120 Hz (a sine: a sixth of the frame flickering, each pixel
+    # at its own phase, a period missed in ten): the event filter takes the light before the
+    # pipeline and the truth, so the walker is found with no false alarm; without it the lit
+    # patches are obstacles in every window
+    out = tmp_path / "l.json"
+    argv = [sys.executable, str(SCRIPT), "--sensor", "davis240", "--scene", "walk_lit",
+            "--duration", "0.3", "--out", str(tmp_path / "files"), "--json", str(out)]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (r,) = json.loads(out.read_text())
+    assert r["event_truth_vs_exact"]["detection_area"] == 1.0, r
+    assert r["default"]["found"] >= 0.9 and r["default"]["false_alarm_rate"] <= 0.05, r
+    assert r["default_no_flicker_filter"]["false_alarm_rate"] >= 0.5, r
+
+
 def test_sensor_matrix_uncalibrated_gyro(tmp_path):
     # a still DAVIS346 whose gyro reads 2 deg/s at rest: with the raw reading the default's
     # gate closes and finds nothing; the still-second bias estimate (the default) restores it
