@@ -1,7 +1,8 @@
 """ROS bag reader (host/readers/rosbag.py): ROS 1 and ROS 2 bags written here with rosbags'
 own writers, read back: events, frame size, IMU, CameraInfo, topic choice, errors; and
 ``event_camera_msgs/EventPacket`` bags (EVT 3.0 split across packets anywhere, "mono", the
-ROS-time mapping, refused encodings, cut payloads)."""
+ROS-time mapping, libcaer_driver's "libcaer_cmp" and "libcaer" on the sensor clock, refused
+encodings, cut and malformed payloads)."""
 
 from __future__ import annotations
 
@@ -549,12 +550,12 @@ def test_event_packet_refused_encodings(tmp_path, ros2):
     parts = split_packets(words, where, n_random=6)
     pk = packet_of_events(words, parts)
     packets = packets_of(parts, pk, ev["t"])
-    first = [dict(packets[0], encoding="libcaer_cmp")] + packets[1:]
+    first = [dict(packets[0], encoding="evt2")] + packets[1:]
     path = write_packet_bag(tmp_path / ("a" if ros2 else "a.bag"), first, ros2=ros2)
     with pytest.raises(InputError) as e:
         open_recording(path)                     # the first packet decides at once
-    assert str(e.value) == (f"{path}: {PTOPIC} message 0: encoding 'libcaer_cmp' is not "
-                            f"supported (supported: evt3, mono)")
+    assert str(e.value) == (f"{path}: {PTOPIC} message 0: encoding 'evt2' is not "
+                            f"supported (supported: evt3, mono, libcaer_cmp, libcaer)")
     later = packets[:3] + [dict(packets[3], encoding="trigger")] + packets[4:]
     path = write_packet_bag(tmp_path / ("b" if ros2 else "b.bag"), later, ros2=ros2)
     rec = open_recording(path)
@@ -563,7 +564,7 @@ def test_event_packet_refused_encodings(tmp_path, ros2):
         for c in rec.chunks(100):
             got.append(c.events)
     assert str(e.value) == (f"{path}: {PTOPIC} message 3: encoding 'trigger' is not "
-                            f"supported (supported: evt3, mono)")
+                            f"supported (supported: evt3, mono, libcaer_cmp, libcaer)")
     assert np.array_equal(np.concatenate(got)["x"], ev["x"][pk < 3])
 
 
@@ -665,3 +666,289 @@ def test_event_packet_parser_equals_the_deserialiser():
                     assert bytes(got.events) == bytes(m.events) == payload
                     with pytest.raises(ValueError, match="truncated"):
                         parse(raw[:-4 - (n or 1)])
+
+
+# --------------------------------------------------------------------------------------------
+# libcaer_driver's encodings: "libcaer_cmp" (16-bit tokens) and "libcaer" (8-byte records)
+
+CAER_SIZE = (346, 260)     # DAVIS346: events outside it are dropped from libcaer_cmp packets
+HOST_US = T0 * 1_000_000   # the driver's host time (us) at its camera time-stamp reset
+
+
+def caer_events(n_groups=1500, seed=11):
+    """``(s, x, y, p)`` of a known event list on the camera clock (us, from 1000): single
+    events and column runs (one time, column and polarity, rows rising, up to 30 rows apart),
+    some continuing the rows of the run before them, a few outside the DAVIS346 frame, time
+    steps of 0 .. 50 us and some of 4000 .. 9000 us (new TIME_HIGH values)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    t, last_y, last_p = 1000, 0, 0
+    for g in range(n_groups):
+        r = rng.random()
+        t += 0 if r < 0.3 else int(rng.integers(4000, 9000)) if r > 0.95 else \
+            int(rng.integers(1, 50))
+        x = 0 if g == 0 else int(rng.integers(346, 2048)) if rng.random() < 0.03 else \
+            int(rng.integers(0, 346))
+        p = int(rng.integers(0, 2))
+        kind = rng.random()
+        if kind < 0.45:
+            ys = [int(rng.integers(260, 2048)) if rng.random() < 0.03 else
+                  int(rng.integers(0, 260))]
+        else:
+            if kind < 0.6:
+                p, y0 = last_p, min(last_y + 1 + int(rng.integers(0, 12)), 2040)
+            else:
+                y0 = 250 if rng.random() < 0.05 else int(rng.integers(0, 240))
+            span = int(rng.integers(2, 31))
+            ys = sorted({y0} | set(int(v) for v in y0 + rng.choice(span, int(rng.integers(
+                1, min(span, 9))), replace=False)))
+            ys = [y for y in ys if y <= 2047]
+            last_y, last_p = ys[-1], p
+        rows += [(t, x, y, p) for y in ys]
+    a = np.array(rows, dtype=np.int64)
+    return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+
+
+def cmp_encode(packets):
+    """libcaer_cmp words (np.uint16) of each packet, written from the token layout: a packet is
+    a list of ``(off_us, x, y, p)`` rows in the order the decoder is to emit them. The time
+    (TIME_HIGH, TIME_LOW) starts at 0 in every packet and a token is written only when its
+    value changes; the column (ADDR_X) and the vector base row and polarity carry over from
+    packet to packet (0 at the start). A run of rows of one time, column and polarity with y
+    rising is written as VECT_8 words, reusing the current base when the run starts less than
+    16 rows after it with its polarity (which may need a VECT_8 without bits), else after a
+    VECT_BASE_Y at the run's first row; a lone event as ADDR_Y, or as a one-bit VECT_8 where
+    the base allows."""
+    x_cur = base = pol = 0
+    out = []
+    for rows in packets:
+        words, hi, lo, i = [], 0, 0, 0
+        while i < len(rows):
+            off, x, y, p = rows[i]
+            j = i + 1
+            while (j < len(rows) and tuple(rows[j][:2]) == (off, x) and rows[j][3] == p
+                   and rows[j][2] > rows[j - 1][2]):
+                j += 1
+            ys = [int(r[2]) for r in rows[i:j]]
+            if off >> 12 != hi:
+                hi = off >> 12
+                words.append(0x0000 | hi)
+            if off & 0xFFF != lo:
+                lo = off & 0xFFF
+                words.append(0x1000 | lo)
+            if x != x_cur:
+                x_cur = x
+                words.append(0x2000 | x)
+            reuse = pol == p and base <= ys[0] < base + (8 if len(ys) == 1 else 16)
+            if len(ys) == 1 and not reuse:
+                words.append(0x3000 | p << 11 | ys[0])
+            else:
+                if not reuse:
+                    base, pol = ys[0], p
+                    words.append(0x4000 | p << 11 | base)
+                while ys:
+                    words.append(0x5000 | sum(1 << (y - base) for y in ys if y < base + 8))
+                    ys = [y for y in ys if y >= base + 8]
+                    base += 8
+            i = j
+        out.append(np.array(words, dtype=np.uint16))
+    return out
+
+
+def caer_packets(encoding, seed=11, n_cuts=60):
+    """``(packets, want, n)``: packets of :func:`caer_events` in ``encoding`` as
+    libcaer_driver writes them, the events expected back and the number encoded. Cut at
+    random events (inside runs too), with one empty packet. The camera clock is reset at
+    packet R: before it the driver's host part is 0 (its time before the first reset), from it
+    HOST_US, the camera clock restarting at 37 us. libcaer_cmp: ``time_base`` (ns) = host +
+    camera time of the packet's first event - ``lead`` + SUB_US (the driver's lead is 0; here
+    random from R on, and for packet K such that its last event's offset is 2**24 - 1 us, the
+    most libcaer_cmp holds). libcaer: ``time_base`` = host + the camera time's bits from 31
+    up, the records holding its low 31 bits; from packet R + 3 on the camera time is moved on
+    so that it passes 2**31 us inside packet R + 4. ``header.stamp`` = host arrival (t + 1.5
+    ms; not used)."""
+    from evcollide.golden.types import EVENT_DTYPE
+    s, x, y, p = caer_events(seed=seed)
+    n = s.shape[0]
+    rng = np.random.default_rng(seed + 1)
+    cuts = sorted(set(int(c) for c in rng.integers(1, n, n_cuts)))
+    bounds = [0] + cuts[:5] + [cuts[4]] + cuts[5:] + [n]       # packet 5 is empty
+    nb = len(bounds) - 1
+    R = max(6, nb // 3)
+    K = min(nb - 1, R + nb // 4 + 5)
+    host = np.zeros(n, dtype=np.int64)
+    host[bounds[R]:] = HOST_US
+    s = s.copy()
+    s[bounds[R]:] += 37 - s[bounds[R]]
+    if encoding == "libcaer":
+        i = next(i for i in range(bounds[R + 4] + 1, bounds[R + 5]) if s[i] > s[i - 1])
+        s[bounds[R + 3]:] += 2**31 - s[i]
+    packets, rows_of = [], []
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        if b == a:
+            packets.append(dict(packets[-1], payload=b""))
+            rows_of.append([])
+            continue
+        stamp = (int(host[a] + s[a]) + 1500) * 1000 + SUB_US
+        if encoding == "libcaer":
+            rec = np.zeros(b - a, dtype=[("data", "<u4"), ("ts", "<i4")])
+            rec["data"] = (x[a:b] << 17 | y[a:b] << 2 | p[a:b] << 1
+                           | (np.arange(a, b) % 5 != 0))          # valid bit: ignored
+            rec["ts"] = s[a:b] & (2**31 - 1)
+            tb = (int(host[a]) + (int(s[a]) >> 31 << 31)) * 1000 + SUB_US
+            packets.append(dict(encoding=encoding, time_base=tb, payload=rec.tobytes(),
+                                stamp_ns=stamp))
+            continue
+        lead = (2**24 - 1 - int(s[b - 1] - s[a]) if k == K else
+                int(rng.integers(0, 5000)) if k >= R else 0)
+        first_us = int(s[a]) - lead
+        rows_of.append([(int(s[i]) - first_us, int(x[i]), int(y[i]), int(p[i]))
+                        for i in range(a, b)])
+        packets.append(dict(encoding=encoding, time_base=(int(host[a]) + first_us) * 1000
+                            + SUB_US, stamp_ns=stamp))
+    if encoding == "libcaer_cmp":
+        for pk, rows, w in zip(packets, rows_of, cmp_encode(rows_of)):
+            pk.update(payload=w.astype("<u2").tobytes(), words=w, rows=rows)
+    want = np.zeros(n, dtype=EVENT_DTYPE)
+    want["t"], want["x"], want["y"], want["p"] = host + s, x, y, p
+    if encoding == "libcaer_cmp":
+        want = want[(want["x"] < CAER_SIZE[0]) & (want["y"] < CAER_SIZE[1])]
+    return packets, want, n
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+@pytest.mark.parametrize("batch", [None, 1], ids=["batched", "one_packet_a_batch"])
+def test_event_packet_libcaer_cmp(tmp_path, monkeypatch, ros2, batch):
+    """libcaer_cmp packets (runs as VECT_8 words, a base reused across runs and packets, empty
+    VECT_8 words, the column carried into the next packet, offsets up to 2**24 - 1 us, a
+    camera time-stamp reset, events outside the frame) read back exactly as the encoded
+    events on the sensor clock: time_base // 1000 + offset, whatever the batching."""
+    import evcollide.host.readers.rosbag as rb
+    if batch is not None:
+        monkeypatch.setattr(rb, "_BATCH_BYTES", batch)
+    packets, want, n = caer_packets("libcaer_cmp")
+    # the stream does hold the cases named above
+    words = [pk["words"] for pk in packets]
+    code = [w.astype(np.int64) >> 12 for w in words]
+    allw = np.concatenate(words).astype(np.int64)
+    allc = allw >> 12
+    prev = np.r_[-1, allc[:-1]]
+    assert np.count_nonzero((allc == 5) & (prev != 4) & (prev != 5)) > 20   # base reused
+    assert np.count_nonzero((allc == 5) & ((allw & 0xFF) == 0)) > 5         # empty VECT_8
+    assert sum(1 for c in code if c.shape[0] and 5 in c and
+               not (c[:np.flatnonzero(c == 5)[0]] == 4).any()) >= 1      # base from before
+    assert sum(1 for c in code if (c == 3).any() or (c == 5).any()
+               if not (c[:np.flatnonzero((c == 3) | (c == 5))[0]] == 2).any()) >= 2  # column
+    assert any(((w >> 12) == 0).any() and (w == 0x0FFF).any() and (w == 0x1FFF).any()
+               for w in words)                                           # offset 2**24 - 1
+    assert n - want.shape[0] > 20                                        # outside the frame
+    path = write_packet_bag(tmp_path / ("c" if ros2 else "c.bag"), packets, ros2=ros2,
+                            size=CAER_SIZE)
+    rec = open_recording(path)
+    assert rec.packets and (rec.width, rec.height) == CAER_SIZE
+    got, chunks = _all(rec, 500)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    for f in ("t", "x", "y", "p"):
+        assert np.array_equal(got[f], want[f]), f
+    assert np.array_equal(np.concatenate([c.origin for c in chunks]), np.arange(len(want)))
+    assert rec.outside_frame == n - want.shape[0]
+    assert got["t"][0] < 10**7 and got["t"][-1] > HOST_US          # before / after the reset
+
+
+def test_libcaer_cmp_tokens_by_hand():
+    """The token rules on a hand-written stream: TIME_HIGH / TIME_LOW each keep the other
+    half, both restart at 0 in a new packet; ADDR_Y's polarity is its own; VECT_8 rows from
+    the base, the base moving 8 rows per VECT_8 (also one without bits) and on into the next
+    packet with the column and vector polarity; sub-microsecond time_base rounds down."""
+    from evcollide.host.readers.rosbag import _CmpState, _libcaer_cmp_events
+    p0 = [0x2000 | 7, 0x3000 | 1 << 11 | 3,                  # x 7; (7, 3) ON at 0
+          0x1000 | 5, 0x4000 | 1 << 11 | 100, 0x5000 | 0b1001,   # t 5; base 100 ON: 100, 103
+          0x0000 | 2, 0x5000, 0x5000 | 0x80,                 # t 2*4096+5; (skip 108..115) 123
+          0x3000 | 9]                                        # (7, 9) OFF
+    p1 = [0x5000 | 0b11, 0x1000 | 0xFFF, 0x2000 | 345, 0x3000 | 259]    # base 124 carried
+    w = np.array(p0 + p1, dtype=np.uint16)
+    ev, st, out = _libcaer_cmp_events(w, np.array([len(p0), len(p1)]),
+                                      np.array([(10**9 + 999) // 1000, 2 * 10**6]),
+                                      np.array([346, 346]), np.array([260, 260]), _CmpState())
+    assert [tuple(int(v) for v in e) for e in ev] == [
+        (10**6, 7, 3, 1), (10**6 + 5, 7, 100, 1), (10**6 + 5, 7, 103, 1),
+        (10**6 + 8197, 7, 123, 1), (10**6 + 8197, 7, 9, 0),
+        (2 * 10**6, 7, 124, 1), (2 * 10**6, 7, 125, 1), (2 * 10**6 + 4095, 345, 259, 0)]
+    assert st == _CmpState(345, 132, 1) and out == 0
+    # p1 alone after that: column 345, base 132 and ON come from the state carried in; a
+    # frame of 346 x 259 drops the row 259
+    ev, st, out = _libcaer_cmp_events(np.array(p1, np.uint16), np.array([len(p1)]),
+                                      np.array([0]), np.array([346]), np.array([259]), st)
+    assert [tuple(int(v) for v in e) for e in ev] == [(0, 345, 132, 1), (0, 345, 133, 1)]
+    assert out == 1 and st == _CmpState(345, 140, 1)
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+def test_event_packet_libcaer(tmp_path, ros2):
+    """libcaer records (x bits 17..31, y 2..16, polarity bit 1, the valid bit 0 ignored; a
+    31-bit us time stamp): t = time_base // 1000 + time stamp + 2**31 per step back inside the
+    packet (the rollover inside one packet, time_base carrying bit 31 after it), the camera
+    reset, no frame check."""
+    packets, want, n = caer_packets("libcaer")
+    assert want.shape[0] == n
+    ts = [np.frombuffer(pk["payload"], "<i4")[1::2] for pk in packets]
+    assert sum(int(np.count_nonzero(np.diff(t) < 0)) for t in ts) == 1   # one rollover
+    assert any(pk["time_base"] // 1000 - HOST_US == 2**31 for pk in packets)
+    path = write_packet_bag(tmp_path / ("l" if ros2 else "l.bag"), packets, ros2=ros2,
+                            size=CAER_SIZE)
+    rec = open_recording(path)
+    got = _all(rec, 333)[0]
+    for f in ("t", "x", "y", "p"):
+        assert np.array_equal(got[f], want[f]), f
+    assert got["t"][-1] - HOST_US > 2**31
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["ros1", "ros2"])
+def test_event_packet_libcaer_bad_payloads(tmp_path, ros2):
+    """A libcaer_cmp payload of an odd byte count or with a word of an unknown code, a libcaer
+    payload not whole records or with a negative time stamp: one-line errors naming bag,
+    topic and message (and the word / record), after the events of the packets before."""
+    packets, want, n = caer_packets("libcaer_cmp", n_cuts=12)
+    before = np.cumsum([0] + [len(pk["rows"]) for pk in packets])
+    rows = np.array([r for pk in packets for r in pk["rows"]])
+    kept = np.flatnonzero((rows[:, 1] < CAER_SIZE[0]) & (rows[:, 2] < CAER_SIZE[1]))
+
+    def read(pks, name):
+        path = write_packet_bag(tmp_path / (name if ros2 else name + ".bag"), pks, ros2=ros2,
+                                size=CAER_SIZE)
+        got = []
+        with pytest.raises(InputError) as e:
+            for c in open_recording(path).chunks(100):
+                got.append(c.events)
+        msg = str(e.value)
+        assert "\n" not in msg
+        return path, msg, (np.concatenate(got) if got else want[:0])
+
+    n2 = len(packets[2]["payload"])
+    odd = packets[:2] + [dict(packets[2], payload=packets[2]["payload"][:-1])] + packets[3:]
+    path, msg, got = read(odd, "o")
+    assert msg == (f"{path}: {PTOPIC} message 2: libcaer_cmp payload of {n2 - 1} bytes is not "
+                   f"a whole number of 16-bit libcaer_cmp words (truncated)")
+    assert np.array_equal(got, want[:np.count_nonzero(kept < before[2])])
+    w = packets[3]["words"].copy()
+    w[4] = 0x6123
+    bad = packets[:3] + [dict(packets[3], payload=w.astype("<u2").tobytes())] + packets[4:]
+    path, msg, got = read(bad, "b")
+    assert msg == (f"{path}: {PTOPIC} message 3: libcaer_cmp word 4 (0x6123) has code 6, not "
+                   f"a libcaer_cmp token (codes 0-5)")
+    assert np.array_equal(got, want[:np.count_nonzero(kept < before[3])])
+    lpk, lwant, _ = caer_packets("libcaer", n_cuts=12)
+    lbefore = [sum(len(pk["payload"]) // 8 for pk in lpk[:k]) for k in range(len(lpk))]
+    n1 = len(lpk[1]["payload"])
+    cut = lpk[:1] + [dict(lpk[1], payload=lpk[1]["payload"][:-3])] + lpk[2:]
+    path, msg, got = read(cut, "lc")
+    assert msg == (f"{path}: {PTOPIC} message 1: libcaer payload of {n1 - 3} bytes is not a "
+                   f"whole number of 8-byte libcaer polarity events (truncated)")
+    assert np.array_equal(got, lwant[:lbefore[1]])
+    rec = np.frombuffer(lpk[3]["payload"], [("data", "<u4"), ("ts", "<i4")]).copy()
+    rec["ts"][2] = -5
+    neg = lpk[:3] + [dict(lpk[3], payload=rec.tobytes())] + lpk[4:]
+    path, msg, got = read(neg, "ln")
+    assert msg == (f"{path}: {PTOPIC} message 3: libcaer event 2 has the negative time stamp "
+                   f"-5 (not a libcaer polarity event)")
+    assert np.array_equal(got, lwant[:lbefore[3]])

@@ -41,10 +41,30 @@ current drivers of the ros-event-camera project (``metavision_driver`` for Proph
     non-CD words skipped and counted in ``counters``.
   - ``mono``: 8 bytes an event, a 64-bit word in the byte order of ``is_bigendian``: bit 63
     polarity (1 = ON), bits 48..62 y, bits 32..47 x, bits 0..31 ``dt`` in nanoseconds.
+  - ``libcaer_cmp`` (``libcaer_driver``'s default): 16-bit little-endian tokens, the code in
+    bits 15..12: TIME_HIGH (0) sets the time offset's bits 23..12 to bits 11..0, TIME_LOW (1)
+    its bits 11..0 (each leaves the other half alone; both are 0 at the start of every
+    packet); ADDR_X (2) sets the column x = bits 10..0; ADDR_Y (3) emits one event at the current
+    column, row bits 10..0, polarity bit 11; VECT_BASE_Y (4) sets the vector base row (bits
+    10..0) and the vector polarity (bit 11); VECT_8 (5) emits an event at row base + i for
+    each set bit i of bits 7..0 (in increasing i), then moves the base 8 rows on (a VECT_8
+    with no bit set only moves it). The column, base row and vector polarity carry over from
+    packet to packet (0 before any token), as in the codec's one decoder per topic. All
+    events of a packet's tokens come in token order; an event outside the packet's ``width``
+    x ``height`` is dropped (the codec's sanity check) and counted in ``outside_frame``. A
+    word of code 6..15 is an error (no encoder writes one; the codec's decoder would skip it
+    silently, its summary refuses it); ``is_bigendian`` is ignored.
+  - ``libcaer``: libcaer's own polarity events as the driver copies them, 8 bytes each
+    (little-endian): a 32-bit data word (bit 1 polarity, 1 = ON; bits 2..16 y; bits 17..31
+    x; bit 0, libcaer's valid mark, is ignored, as the codec ignores it) and a 32-bit time
+    stamp in microseconds, the low 31 bits of the camera clock; a time stamp smaller than the
+    one before it in the same packet counts one 2**31 us rollover. A negative time stamp is
+    an error.
 
-  Time (the rule of the ros-event-camera tools, so that a ``sensor_msgs/Imu`` stamped on the
-  ROS clock lines up as it does for EventArray bags; the sensor clock itself never reaches
-  ``t``): ``header.stamp`` is the host's ROS time when the packet's first data arrived.
+  Time. For ``evt3`` and ``mono``, the rule of the ros-event-camera tools, so that a
+  ``sensor_msgs/Imu`` stamped on the ROS clock lines up as it does for EventArray bags (the
+  sensor clock itself never reaches ``t``); ``header.stamp`` is the host's ROS time when the
+  packet's first data arrived:
 
   - ``evt3``: per packet, ``t = stamp_us + (s - s0)``, where ``s`` is the event's decoded
     sensor time (microseconds, 24-bit wraps counted across the whole topic), ``s0`` that of the
@@ -59,12 +79,28 @@ current drivers of the ros-event-camera project (``metavision_driver`` for Proph
     the "best estimate ROS time" of the ``event_camera_msgs`` README (``time_base + dt`` would
     be the sensor time).
 
-  Other encodings (``trigger``, ``libcaer``, ``libcaer_cmp``, ...) are refused with a message
-  naming the encoding, topic and message. Frame size: the first packet's ``width`` and
-  ``height``. Sources: ``event_camera_msgs`` (msg/EventPacket.msg and README.md, encodings),
-  ``event_camera_codecs`` (evt3_decoder.h, mono_decoder.h), ``event_camera_tools``
-  (message_maker.h, republish), ``event_camera_py`` (README, "About timestamps") and
-  ``metavision_driver`` (rawDataCallback), all under https://github.com/ros-event-camera.
+  For ``libcaer_cmp`` and ``libcaer``, sensor time, as the ``libcaer_driver`` README ("About
+  time stamps") defines it and the codec decodes it: ``t = (time_base + 1000 * s) // 1000 =
+  time_base // 1000 + s``, ``time_base`` in nanoseconds, ``s`` the event's offset in
+  microseconds (libcaer_cmp: ``TIME_HIGH * 4096 + TIME_LOW`` of its packet; libcaer: the time
+  stamp plus ``2**31`` per rollover). The driver writes as ``time_base`` its host time at the
+  last camera time-stamp reset plus the camera clock of the message's first event (libcaer:
+  only the camera clock's bits from 31 up), so ``t`` is that host time plus the camera clock,
+  the clock of the same driver's ``sensor_msgs/Imu`` and image stamps. ``header.stamp`` (host
+  arrival time of the message's first libcaer packet) is not used. The driver resets the
+  camera clock ``time_reset_delay`` (2 s) after it starts and takes the host time then (until
+  then the host part is 0, so ``t`` is near 1970): a reset shows as a jump of ``time_base``,
+  and ``t`` follows it as written.
+
+  Other encodings (``trigger``, ...) are refused with a message naming the encoding, topic
+  and message. Frame size: the first packet's ``width`` and ``height``. Sources:
+  ``event_camera_msgs`` (msg/EventPacket.msg and README.md, encodings),
+  ``event_camera_codecs`` (evt3_decoder.h, mono_decoder.h, libcaer_cmp_decoder.h,
+  libcaer_cmp_types.h, libcaer_decoder.h, decoder.h, decoder_factory.h),
+  ``event_camera_tools`` (message_maker.h, republish), ``event_camera_py`` (README, "About
+  timestamps"; decoder.h), ``metavision_driver`` (rawDataCallback) and ``libcaer_driver``
+  (README "About time stamps", driver.cpp, message_converter.cpp, compression_tokens.hpp),
+  all under https://github.com/ros-event-camera.
 * **Origin** of an event: its 0-based index among the topic's events (``file: event N``).
 * **Frame size**: the first event message with non-zero ``width`` and ``height``, else the
   first ``sensor_msgs/CameraInfo``.
@@ -77,8 +113,9 @@ current drivers of the ros-event-camera project (``metavision_driver`` for Proph
   order of RPG's calib.txt). Without CameraInfo, the frame size alone.
 
 Bad input (a truncated or corrupt bag, no event topic, a message whose length does not match
-its events, an EventPacket whose payload is cut, not whole EVT 3.0 words or mono records, or of
-an encoding not read): :class:`~evcollide.host.errors.InputError` naming the bag, and the topic
+its events, an EventPacket whose payload is cut, not whole words or records of its encoding,
+holds a libcaer_cmp word of an unknown code or a negative libcaer time stamp, or is of an
+encoding not read): :class:`~evcollide.host.errors.InputError` naming the bag, and the topic
 and message where it lies, after the events before it have been yielded.
 """
 
@@ -105,7 +142,16 @@ PACKET_MSGTYPE = "event_camera_msgs/msg/EventPacket"
 #: Event message types read.
 EVENT_MSGTYPES = ARRAY_MSGTYPES + (PACKET_MSGTYPE,)
 #: ``EventPacket.encoding`` values decoded (see the module docstring).
-PACKET_ENCODINGS = ("evt3", "mono")
+PACKET_ENCODINGS = ("evt3", "mono", "libcaer_cmp", "libcaer")
+# Payload unit of each encoding: bytes, and what the unit is called in errors.
+_PAYLOAD_UNITS = {"evt3": (2, "16-bit EVT 3.0 words"), "mono": (8, "8-byte mono events"),
+                  "libcaer_cmp": (2, "16-bit libcaer_cmp words"),
+                  "libcaer": (8, "8-byte libcaer polarity events")}
+# libcaer_cmp token codes (bits 15..12 of a word); 6..15 are not written by any encoder.
+_CMP_TIME_HIGH, _CMP_TIME_LOW, _CMP_ADDR_X, _CMP_ADDR_Y, _CMP_BASE_Y, _CMP_VECT_8 = range(6)
+# A libcaer polarity event: a 32-bit data word (bit 0 valid mark, bit 1 polarity, bits 2..16
+# y, bits 17..31 x) and a 32-bit signed time stamp in microseconds, both little-endian.
+_LIBCAER_EVENT = np.dtype([("data", "<u4"), ("ts", "<i4")])
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 CAMINFO_MSGTYPE = "sensor_msgs/msg/CameraInfo"
 STANDARD_GRAVITY = 9.80665
@@ -132,6 +178,16 @@ _PACKET_MSG = ("std_msgs/Header header\nuint32 height\nuint32 width\nuint64 seq\
                "uint64 time_base\nstring encoding\nbool is_bigendian\nuint8[] events\n")
 # Payload bytes decoded at once: consecutive packets of one encoding are joined up to this.
 _BATCH_BYTES = 1 << 22
+
+
+class _CmpState(NamedTuple):
+    """libcaer_cmp decoder state carried from packet to packet (the time is not: it restarts
+    at 0 in every packet): the column of the last ADDR_X, the vector base row (already
+    advanced 8 rows past each VECT_8 since its VECT_BASE_Y) and the vector polarity."""
+
+    x: int = 0
+    base_y: int = 0
+    polarity: int = 0
 
 
 class _Packet(NamedTuple):
@@ -192,6 +248,87 @@ def _ros2_events(raw: bytes):
 
 def _us(sec, nsec) -> np.ndarray:
     return np.asarray(sec, dtype=np.int64) * 1_000_000 + np.asarray(nsec, dtype=np.int64) // 1000
+
+
+def _last_index(mask: np.ndarray) -> np.ndarray:
+    """For every position, the index of the last True of ``mask`` at or before it, -1 if none."""
+    return np.maximum.accumulate(np.where(mask, np.arange(mask.shape[0]), -1))
+
+
+def _libcaer_cmp_events(w: np.ndarray, nwords: np.ndarray, base_us: np.ndarray,
+                        width: np.ndarray, height: np.ndarray, state: _CmpState
+                        ) -> tuple[np.ndarray, _CmpState, int]:
+    """Events of consecutive libcaer_cmp packets (their 16-bit words ``w`` joined; ``nwords``
+    words each), vectorised: ``(events, state after, events dropped outside the frame)``.
+    ``base_us``: each packet's ``time_base // 1000``; ``width`` / ``height``: its frame (the
+    codec's sanity check drops events outside it). Codes above 5 must have been refused."""
+    n = w.shape[0]
+    npk = nwords.shape[0]
+    code = (w >> 12).astype(np.int8)
+    pk_word = np.repeat(np.arange(npk), nwords)            # packet of each word
+    first = (np.cumsum(nwords) - nwords)[pk_word]          # first word of that packet
+    hi_at = _last_index(code == _CMP_TIME_HIGH)
+    lo_at = _last_index(code == _CMP_TIME_LOW)
+    x_at = _last_index(code == _CMP_ADDR_X)
+    base_at = _last_index(code == _CMP_BASE_Y)
+    n8 = np.cumsum(code == _CMP_VECT_8)                    # VECT_8 words up to here, inclusive
+    body = (w & 0x0FFF).astype(np.int64)
+
+    rows = np.flatnonzero((code == _CMP_ADDR_Y) | (code == _CMP_VECT_8))
+    vec = code[rows] == _CMP_VECT_8
+    # time: the last TIME_HIGH / TIME_LOW of the row's own packet, 0 before the first one
+    hi = np.where(hi_at[rows] >= first[rows], body[hi_at[rows]], 0)
+    lo = np.where(lo_at[rows] >= first[rows], body[lo_at[rows]], 0)
+    pk = pk_word[rows]
+    t_row = base_us[pk] + (hi << 12) + lo
+    xa = x_at[rows]
+    x_row = np.where(xa >= 0, body[xa] & 0x7FF, state.x)
+    # single events: their own row and polarity; VECT_8: 8 rows from the base, which has
+    # moved 8 rows for each VECT_8 since its VECT_BASE_Y (or since the carried-in state)
+    ba = base_at[rows]
+    has_base = ba >= 0
+    base = np.where(has_base, body[ba] & 0x7FF, state.base_y)
+    steps = n8[rows] - 1 - np.where(has_base, n8[ba], 0)
+    y_row = np.where(vec, base + 8 * steps, body[rows] & 0x7FF)
+    p_row = np.where(vec, np.where(has_base, body[ba] >> 11, state.polarity), body[rows] >> 11)
+    bits = np.where(vec, w[rows] & 0xFF, 1).astype(np.uint8)
+    r, b = np.nonzero(np.unpackbits(bits[:, None], axis=1, bitorder="little"))
+    ev = np.empty(r.shape[0], dtype=EVENT_DTYPE)
+    ev["t"] = t_row[r]
+    x = x_row[r]
+    y = (y_row[r] + b) & 0xFFFF
+    keep = (x < width[pk[r]]) & (y < height[pk[r]])
+    ev["x"], ev["y"], ev["p"] = x, y, p_row[r]
+    if n:                                                  # the state after the last word
+        col = int(body[x_at[-1]] & 0x7FF) if x_at[-1] >= 0 else state.x
+        lb = int(base_at[-1])
+        if lb >= 0:
+            row, pol = int(body[lb] & 0x7FF) + 8 * int(n8[-1] - n8[lb]), int(body[lb] >> 11)
+        else:
+            row, pol = state.base_y + 8 * int(n8[-1]), state.polarity
+        state = _CmpState(col, row & 0xFFFF, pol)
+    return ev[keep], state, int(keep.shape[0] - np.count_nonzero(keep))
+
+
+def _libcaer_events(raw: bytes, nrec: np.ndarray, base_us: np.ndarray) -> np.ndarray:
+    """Events of consecutive libcaer packets (their 8-byte records joined; ``nrec`` each):
+    time = ``base_us`` of the packet + the 31-bit time stamp + 2**31 us for every step back of
+    the time stamp since the packet's first record."""
+    a = np.frombuffer(raw, _LIBCAER_EVENT)
+    pk = np.repeat(np.arange(nrec.shape[0]), nrec)
+    ts = a["ts"].astype(np.int64)
+    back = np.zeros(ts.shape[0], dtype=np.int64)
+    back[1:] = ts[1:] < ts[:-1]
+    starts = (np.cumsum(nrec) - nrec)[pk]
+    wraps = np.cumsum(back)
+    wraps -= wraps[starts]              # counted from each packet's first record, not before
+    d = a["data"]
+    ev = np.empty(a.shape[0], dtype=EVENT_DTYPE)
+    ev["t"] = base_us[pk] + ts + (wraps << 31)
+    ev["x"] = (d >> 17) & 0x7FFF
+    ev["y"] = (d >> 2) & 0x7FFF
+    ev["p"] = (d >> 1) & 1
+    return ev
 
 
 class _Cursor:
@@ -313,6 +450,9 @@ class RosbagRecording(Recording):
         self.packets = self.topics[self.topic] == PACKET_MSGTYPE
         #: EVT 3.0 decoder counters of the last ``chunks()`` pass (EventPacket evt3 topics).
         self.counters = DecodeCounters()
+        #: libcaer_cmp events of the last ``chunks()`` pass dropped for lying outside their
+        #: packet's ``width`` x ``height`` (the codec's sanity check).
+        self.outside_frame = 0
         self._imu: Imu | None = None
         self._camera_info = None
         self._typestore = None
@@ -437,11 +577,24 @@ class RosbagRecording(Recording):
         if pkt.encoding not in PACKET_ENCODINGS:
             raise InputError(f"{where}: encoding {pkt.encoding!r} is not supported "
                              f"(supported: {', '.join(PACKET_ENCODINGS)})")
-        size, what = (2, "16-bit EVT 3.0 words") if pkt.encoding == "evt3" else \
-            (8, "8-byte mono events")
+        size, what = _PAYLOAD_UNITS[pkt.encoding]
         if len(pkt.events) % size:
             raise InputError(f"{where}: {pkt.encoding} payload of {len(pkt.events)} bytes is "
                              f"not a whole number of {what} (truncated)")
+        if pkt.encoding == "libcaer_cmp":
+            w = np.frombuffer(pkt.events, "<u2")
+            bad = np.flatnonzero(w > 0x5FFF)
+            if bad.shape[0]:
+                i = int(bad[0])
+                raise InputError(f"{where}: libcaer_cmp word {i} (0x{int(w[i]):04X}) has code "
+                                 f"{int(w[i]) >> 12}, not a libcaer_cmp token (codes 0-5)")
+        elif pkt.encoding == "libcaer":
+            ts = np.frombuffer(pkt.events, _LIBCAER_EVENT)["ts"]
+            bad = np.flatnonzero(ts < 0)
+            if bad.shape[0]:
+                i = int(bad[0])
+                raise InputError(f"{where}: libcaer event {i} has the negative time stamp "
+                                 f"{int(ts[i])} (not a libcaer polarity event)")
         return pkt
 
     def _packet_deserialized(self, raw) -> _Packet | None:
@@ -455,19 +608,32 @@ class RosbagRecording(Recording):
                        int(m.width), int(m.time_base), str(m.encoding), bool(m.is_bigendian),
                        events)
 
-    def _decode_packets(self, batch: list[_Packet], state: Evt3State
-                        ) -> tuple[np.ndarray, Evt3State]:
+    def _decode_packets(self, batch: list[_Packet], state: tuple[Evt3State, _CmpState]
+                        ) -> tuple[np.ndarray, tuple[Evt3State, _CmpState]]:
         """Events of consecutive packets of one encoding (and, for mono, one byte order), with
-        the ROS-time mapping of the module docstring; ``state``: the EVT 3.0 decoder's, carried
-        in from the packets before."""
+        the ROS-time mapping of the module docstring; ``state``: the EVT 3.0 and libcaer_cmp
+        decoders' states, carried in from the packets before."""
+        evt3_state, cmp_state = state
+        enc = batch[0].encoding
         nbytes = np.array([len(p.events) for p in batch], dtype=np.int64)
+        joined = b"".join(p.events for p in batch)
+        if enc in ("libcaer_cmp", "libcaer"):
+            base_us = np.array([p.time_base // 1000 for p in batch], dtype=np.int64)
+            if enc == "libcaer":
+                return _libcaer_events(joined, nbytes // 8, base_us), state
+            ev, cmp_state, dropped = _libcaer_cmp_events(
+                np.frombuffer(joined, "<u2"), nbytes // 2, base_us,
+                np.array([p.width for p in batch], dtype=np.int64),
+                np.array([p.height for p in batch], dtype=np.int64), cmp_state)
+            self.outside_frame += dropped
+            return ev, (evt3_state, cmp_state)
         sec = np.array([p.stamp_sec for p in batch], dtype=np.int64)
         nsec = np.array([p.stamp_nsec for p in batch], dtype=np.int64)
-        joined = b"".join(p.events for p in batch)
-        if batch[0].encoding == "evt3":
+        if enc == "evt3":
             nwords = nbytes // 2
             starts = np.cumsum(nwords) - nwords           # first word of each packet
-            ev, wi, state, cnt = decode_evt3_indexed(np.frombuffer(joined, "<u2"), state)
+            ev, wi, evt3_state, cnt = decode_evt3_indexed(np.frombuffer(joined, "<u2"),
+                                                          evt3_state)
             self.counters = self.counters + cnt
             if ev.shape[0]:
                 pk = np.searchsorted(starts, wi, side="right") - 1   # packet of each event
@@ -476,7 +642,7 @@ class RosbagRecording(Recording):
                 first[1:] = pk[1:] != pk[:-1]             # each packet's first CD event
                 s0 = ev["t"][first][np.cumsum(first) - 1]
                 ev["t"] = _us(sec, nsec)[pk] + (ev["t"] - s0)
-            return ev, state
+            return ev, (evt3_state, cmp_state)
         w = np.frombuffer(joined, ">u8" if batch[0].is_bigendian else "<u8")
         pk = np.repeat(np.arange(len(batch)), nbytes // 8)
         ev = np.empty(w.shape[0], dtype=EVENT_DTYPE)
@@ -491,7 +657,8 @@ class RosbagRecording(Recording):
         ``_BATCH_BYTES`` of consecutive packets at a time; a bad message ends the stream with
         its InputError after the events of the packets before it."""
         self.counters = DecodeCounters()
-        state = Evt3State()
+        self.outside_frame = 0
+        state = (Evt3State(), _CmpState())
         batch: list[_Packet] = []
         have = 0
 
