@@ -303,8 +303,10 @@ SUPPORT_AUTO_MAX_HZ = 10.0
 
 
 #: :func:`auto_binning`: the noise rate (Hz per pixel) up to which, and the frame width below
-#: which, a quiet small-format recording is binned 2 x 2 (docs/evaluation.md, "Binning").
+#: which, a quiet small-format recording is binned 2 x 2 (docs/evaluation.md, "Binning"), and
+#: the rate up to which it is binned with the support filter raised to k = 2.
 BINNING_AUTO_HZ = 0.15
+BINNING_AUTO_SUPPORT2_HZ = 0.5
 BINNING_AUTO_MAX_PX = 640
 
 
@@ -313,17 +315,27 @@ def auto_binning(args, params, rec, cam, noise_hz: float):
     with ``--binning B``), the run has binning 1 and the support filter (the default's family;
     ``dissertation`` keeps its published pixels), the frame is narrower than
     :data:`BINNING_AUTO_MAX_PX` and the recording's background activity ``noise_hz`` is at most
-    :data:`BINNING_AUTO_HZ` (a binned pixel gathers the noise of four: above it the support
-    filter's margin is gone)."""
+    :data:`BINNING_AUTO_HZ`; up to :data:`BINNING_AUTO_SUPPORT2_HZ` with the support filter
+    raised from k = 1 to 2 as well, unless ``--support K`` was given (a binned pixel gathers
+    the noise of four: k = 1 holds about 0.15 Hz binned, k = 2 about 0.5 Hz)."""
     if not getattr(args, "binning_auto", False) or getattr(args, "binning", None) is not None \
             or params.binning != 1 or params.support == 0:
         return params, None
-    if max(cam.width, cam.height) >= BINNING_AUTO_MAX_PX or noise_hz > BINNING_AUTO_HZ:
+    if max(cam.width, cam.height) >= BINNING_AUTO_MAX_PX:
         return params, None
-    return params.replace(binning=2), (
-        f"{Path(str(rec.path)).name}: a {cam.width} x {cam.height} frame, sensor noise about "
-        f"{noise_hz:.2f} Hz per pixel (first second): binning 2 x 2, so thin and slow objects "
-        f"survive the 4x4 opening (--no-binning-auto keeps 1)")
+    raise_k = (noise_hz > BINNING_AUTO_HZ and params.support == 1
+               and getattr(args, "support", None) is None)
+    if noise_hz > (BINNING_AUTO_SUPPORT2_HZ if raise_k else BINNING_AUTO_HZ):
+        return params, None
+    name = Path(str(rec.path)).name
+    head = (f"{name}: a {cam.width} x {cam.height} frame, sensor noise about {noise_hz:.2f} Hz "
+            f"per pixel (first second): binning 2 x 2")
+    tail = "so thin and slow objects survive the 4x4 opening (--no-binning-auto keeps 1)"
+    if raise_k:
+        return params.replace(binning=2, support=2), (
+            f"{head} with the support filter k = 2 (k = 1 holds about {BINNING_AUTO_HZ:g} Hz "
+            f"binned), {tail}")
+    return params.replace(binning=2), f"{head}, {tail}"
 
 
 def recording_noise(args, rec, cam) -> float | None:

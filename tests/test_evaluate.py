@@ -795,12 +795,13 @@ def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
 
 def test_quiet_small_frame_is_binned(tmp_path, capsys):
     # a quiet 240 x 180 still scene written as a recording: the default's run bins 2 x 2 (a
-    # note says so, JSON "binning": 2); --no-binning-auto, --binning 1, a noisy recording, a
-    # 640-wide frame and the dissertation profile keep binning 1
+    # note says so, JSON "binning": 2); at 0.3 Hz with the support filter k = 2 too (unless
+    # --support is given); --no-binning-auto, --binning 1, a noisier recording, a 640-wide
+    # frame and the dissertation profile keep binning 1
     from evcollide.host.convert import format_event_lines
     from evcollide.host.scenarios import make_scene
     paths = {}
-    for rate in (0.1, 0.5):
+    for rate in (0.1, 0.3, 0.9):
         paths[rate] = tmp_path / f"n_{rate}.txt"
         paths[rate].write_bytes(format_event_lines(make_scene(
             "dynamic_object_1", noise_hz=rate, seed=4, duration_s=0.3).events()))
@@ -809,15 +810,21 @@ def test_quiet_small_frame_is_binned(tmp_path, capsys):
         doc = _run(tmp_path, "--recording", str(path), "--format", "dissertation", "--frame",
                    frame, "--profile", "default,dissertation", *extra)
         notes = [n for r in doc["runs"] for n in r["notes"] if "binning 2 x 2" in n]
-        return notes, [r["recordings"][str(path)]["binning"] for r in doc["runs"]]
+        rec = [r["recordings"][str(path)] for r in doc["runs"]]
+        return notes, [r["binning"] for r in rec], [r["support"] for r in rec]
 
-    notes, binning = run(paths[0.1])
+    notes, binning, support = run(paths[0.1])
     assert len(notes) == 1 and "a 240 x 180 frame" in notes[0], notes
-    assert binning == [2, 1], binning                       # default, dissertation
+    assert "support filter" not in notes[0], notes
+    assert (binning, support) == ([2, 1], [1, 0]), (binning, support)  # default, dissertation
+    notes, binning, support = run(paths[0.3])
+    assert len(notes) == 1 and "with the support filter k = 2" in notes[0], notes
+    assert (binning, support) == ([2, 1], [2, 0]), (binning, support)
+    assert run(paths[0.3], "--support", "1")[1:] == ([1, 1], [1, 1])  # both runs k = 1
     for extra in (("--no-binning-auto",), ("--binning", "1")):
-        assert run(paths[0.1], *extra) == ([], [1, 1]), extra
-    assert run(paths[0.5]) == ([], [1, 1])
-    assert run(paths[0.1], frame="640x480") == ([], [1, 1])
+        assert run(paths[0.1], *extra)[:2] == ([], [1, 1]), extra
+    assert run(paths[0.9])[:2] == ([], [1, 1])
+    assert run(paths[0.1], frame="640x480")[:2] == ([], [1, 1])
     js = tmp_path / "d.json"
     assert main(["detect", str(paths[0.1]), "--format", "dissertation", "--frame", "240x180",
                  "--json", str(js)]) == 0
