@@ -94,7 +94,14 @@ def write_bag(path, ev, *, ros2=False, per_msg=1000, pkg="dvs_msgs", topic="/dvs
         msgs.append(("/dvs/camera_info", CI.__msgtype__, int(ev["t"][0]) * 1000, m))
     for name, mt in extra_topics:
         msgs.append((name, mt, int(ev["t"][0]) * 1000, None))
-    msgs.sort(key=lambda m: m[2])
+    _write_bag(path, ros2, store, [(name, mt, t_ns, None if m is None else ser(m, mt))
+                                   for name, mt, t_ns, m in msgs])
+    return path
+
+
+def _write_bag(path, ros2, store, msgs):
+    """A ROS 2 bag folder or ROS 1 bag at ``path`` holding ``msgs`` (topic, message type, time
+    in ns, serialised bytes, or None for a topic with no message), in time order."""
     if ros2:
         from rosbags.rosbag2 import Writer
         w = Writer(path, version=8)
@@ -103,12 +110,11 @@ def write_bag(path, ev, *, ros2=False, per_msg=1000, pkg="dvs_msgs", topic="/dvs
         w = Writer(path)
     with w:
         conns = {}
-        for name, mt, t_ns, m in msgs:
+        for name, mt, t_ns, raw in sorted(msgs, key=lambda m: m[2]):
             if name not in conns:
                 conns[name] = w.add_connection(name, mt, typestore=store)
-            if m is not None:
-                w.write(conns[name], t_ns, ser(m, mt))
-    return path
+            if raw is not None:
+                w.write(conns[name], t_ns, raw)
 
 
 def _all(rec, n=1 << 18):
@@ -366,19 +372,7 @@ def write_packet_bag(path, packets, *, ros2=False, topic=PTOPIC, size=(640, 480)
                     linear_acceleration=V3(x=0.0, y=0.0, z=9.80665),
                     linear_acceleration_covariance=z9)
             msgs.append(("/imu", Imu.__msgtype__, int(t) * 1000, ser(m, Imu.__msgtype__)))
-    msgs.sort(key=lambda m: m[2])
-    if ros2:
-        from rosbags.rosbag2 import Writer
-        w = Writer(path, version=8)
-    else:
-        from rosbags.rosbag1 import Writer
-        w = Writer(path)
-    with w:
-        conns = {}
-        for name, mt, t_ns, raw in msgs:
-            if name not in conns:
-                conns[name] = w.add_connection(name, mt, typestore=store)
-            w.write(conns[name], t_ns, raw)
+    _write_bag(path, ros2, store, msgs)
     return path
 
 

@@ -41,17 +41,23 @@ def test_sensor_matrix_formats_and_criterion(tmp_path):
             assert any("support filter k = 2" in n for n in noisy), (where, r["notes"])
 
 
+def _one(tmp_path, sensor: str, scene: str, duration: str) -> dict:
+    """The script's row for one sensor and scene."""
+    out = tmp_path / f"{sensor}_{scene}.json"
+    argv = [sys.executable, str(SCRIPT), "--sensor", sensor, "--scene", scene, "--duration",
+            duration, "--out", str(tmp_path / "files"), "--json", str(out)]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (r,) = json.loads(out.read_text())
+    return r
+
+
 def test_sensor_matrix_lit_room(tmp_path):
     # a DAVIS240 in a room lit at 120 Hz (a sine: a sixth of the frame flickering, each pixel
     # at its own phase, a period missed in ten): the event filter takes the light before the
     # pipeline and the truth, so the walker is found with no false alarm; without it the lit
     # patches are obstacles in every window
-    out = tmp_path / "l.json"
-    argv = [sys.executable, str(SCRIPT), "--sensor", "davis240", "--scene", "walk_lit",
-            "--duration", "0.3", "--out", str(tmp_path / "files"), "--json", str(out)]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    (r,) = json.loads(out.read_text())
+    r = _one(tmp_path, "davis240", "walk_lit", "0.3")
     assert r["event_truth_vs_exact"]["detection_area"] == 1.0, r
     assert r["default"]["found"] >= 0.9 and r["default"]["false_alarm_rate"] <= 0.05, r
     assert r["default_no_flicker_filter"]["false_alarm_rate"] >= 0.5, r
@@ -60,12 +66,7 @@ def test_sensor_matrix_lit_room(tmp_path):
 def test_sensor_matrix_uncalibrated_gyro(tmp_path):
     # a still DAVIS346 whose gyro reads 2 deg/s at rest: with the raw reading the default's
     # gate closes and finds nothing; the still-second bias estimate (the default) restores it
-    out = tmp_path / "b.json"
-    argv = [sys.executable, str(SCRIPT), "--sensor", "davis346", "--scene", "walk_bias",
-            "--duration", "0.3", "--out", str(tmp_path / "files"), "--json", str(out)]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    (r,) = json.loads(out.read_text())
+    r = _one(tmp_path, "davis346", "walk_bias", "0.3")
     assert r["default"]["found"] >= 0.9 and r["default"]["false_alarm_rate"] <= 0.05, r
     assert r["default_raw_gyro"]["found"] == 0.0, r["default_raw_gyro"]
     assert any("gyro bias (" in n and "subtracted" in n for n in r["notes"]), r["notes"]
@@ -75,12 +76,7 @@ def test_sensor_matrix_far_person_binned(tmp_path):
     # a person at 12 m on a quiet DAVIS240 (10 x 34 px, 1 px of motion per window): binning
     # 1 leaves a 1-2 px outline that the 4x4 opening removes; the quiet small frame is binned
     # 2 x 2 (--binning-auto, a note says so) and the person is found
-    out = tmp_path / "f.json"
-    argv = [sys.executable, str(SCRIPT), "--sensor", "davis240", "--scene", "far",
-            "--duration", "0.5", "--out", str(tmp_path / "files"), "--json", str(out)]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    (r,) = json.loads(out.read_text())
+    r = _one(tmp_path, "davis240", "far", "0.5")
     d, b1 = r["default"], r["default_bin1"]
     assert d["binning"] == 2 and b1["binning"] == 1, (d, b1)
     assert d["found"] >= 0.9 and d["false_alarm_rate"] <= 0.05, d

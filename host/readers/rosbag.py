@@ -383,14 +383,20 @@ def _packet_ros1(raw) -> _Packet:
     c = _Cursor(raw, "<")
     c.uint(4, "header.seq")
     sec, nsec = c.uint(4, "header.stamp"), c.uint(4, "header.stamp")
-    c.string("header.frame_id", nul=False)
+    return _packet_rest(c, sec, nsec, nul=False, slack=0)
+
+
+def _packet_rest(c: _Cursor, sec: int, nsec: int, nul: bool, slack: int) -> _Packet:
+    """The fields after ``header.stamp``; ``nul``: strings end in a NUL (CDR); ``slack``:
+    bytes of padding allowed after the events."""
+    c.string("header.frame_id", nul=nul)
     height, width = c.uint(4, "height"), c.uint(4, "width")
     c.uint(8, "seq")
     time_base = c.uint(8, "time_base")
-    encoding = c.string("encoding", nul=False)
+    encoding = c.string("encoding", nul=nul)
     big = c.uint(1, "is_bigendian") != 0
     events = c.array("events")
-    if c.off != len(c.buf):
+    if len(c.buf) - c.off > slack:
         raise ValueError(f"{len(c.buf) - c.off} bytes after the events array")
     return _Packet(sec, nsec, height, width, time_base, encoding, big, events)
 
@@ -404,16 +410,7 @@ def _packet_ros2(raw) -> _Packet:
         raise ValueError(f"not plain CDR (encapsulation header {head.hex(' ')})")
     c = _Cursor(raw, "<" if head[1] == 1 else ">", base=4, aligned=True)
     sec, nsec = c.sint32("header.stamp"), c.uint(4, "header.stamp")
-    c.string("header.frame_id", nul=True)
-    height, width = c.uint(4, "height"), c.uint(4, "width")
-    c.uint(8, "seq")
-    time_base = c.uint(8, "time_base")
-    encoding = c.string("encoding", nul=True)
-    big = c.uint(1, "is_bigendian") != 0
-    events = c.array("events")
-    if len(c.buf) - c.off > 3:
-        raise ValueError(f"{len(c.buf) - c.off} bytes after the events array")
-    return _Packet(sec, nsec, height, width, time_base, encoding, big, events)
+    return _packet_rest(c, sec, nsec, nul=True, slack=3)
 
 
 class RosbagRecording(Recording):
