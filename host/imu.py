@@ -17,10 +17,14 @@ calibrated, and recordings store the raw reading. The default profile's gate clo
 rad/s (2.3 deg/s), so an uncalibrated offset of that size blinds it on a still camera. When a
 recording's IMU is still over its first second (every 20 ms block mean within 0.01 rad/s of
 every other, per axis) and its median rate is at most 0.06 rad/s, that median is taken as the
-bias and subtracted (``--gyro-bias auto``, the default for recordings); a camera that moves in
-that second, or turns faster, keeps its raw gyro. A camera that turns slowly and steadily
-through its first second is indistinguishable from a bias: ``--gyro-bias none`` keeps the raw
-reading, ``--gyro-bias wx,wy,wz`` subtracts a calibrated one.
+bias and subtracted (``--gyro-bias auto``, the default for recordings). When the first second
+moves (the camera handled as the recording starts, then set down), the 1 s spans starting every
+0.5 s over the first minute are tested the same way, and the per-axis median of the medians of
+the still ones is the bias (session 9; a median, so one span of a slow steady turn among the
+still ones does not set it); with no still span the raw gyro is kept. A camera that turns
+slowly and steadily through the first second (or through every still-looking span) is
+indistinguishable from a bias: ``--gyro-bias none`` keeps the raw reading, ``--gyro-bias
+wx,wy,wz`` subtracts a calibrated one.
 """
 
 from __future__ import annotations
@@ -138,8 +142,11 @@ def _where(imu: Imu, i: int) -> str:
     return f"{src}: sample {i + 1}"
 
 
-#: :func:`still_bias`: the span examined, its block, the stillness bound, the largest bias.
+#: :func:`still_bias`: the span examined, its block, the stillness bound, the largest bias;
+#: and how far into the recording, at which step, later spans are searched.
 STILL_SPAN_US = 1_000_000
+STILL_SEARCH_US = 60_000_000
+STILL_STEP_US = 500_000
 STILL_BLOCK_US = 20_000
 STILL_SPREAD_RAD_S = 0.01
 BIAS_MAX_RAD_S = 0.06
@@ -154,39 +161,67 @@ class BiasEstimate:
     reason: str
 
 
-def still_bias(imu: Imu, span_us: int = STILL_SPAN_US, block_us: int = STILL_BLOCK_US,
-               max_spread: float = STILL_SPREAD_RAD_S, max_bias: float = BIAS_MAX_RAD_S
-               ) -> BiasEstimate:
-    """The gyro bias from the IMU's first ``span_us`` when the camera is still there (module
-    docstring): the per-axis median, if every ``block_us`` block mean lies within
-    ``max_spread`` of every other on each axis and the median's norm is at most ``max_bias``."""
-    t = np.asarray(imu.t_us, dtype=np.int64)
-    g = np.asarray(imu.gyro, dtype=np.float64)
-    if t.shape[0] == 0:
-        return BiasEstimate(None, "no IMU samples")
-    sel = t < t[0] + int(span_us)
-    span_s = (int(t[sel][-1]) - int(t[0])) * 1e-6
-    blocks = (t[sel] - t[0]) // int(block_us)
-    if int(sel.sum()) < 20 or np.unique(blocks).shape[0] < 5:
-        return BiasEstimate(None, f"too few IMU samples in the first {span_us / 1e6:g} s to "
-                                  f"tell a bias from motion")
+def _span_test(t: np.ndarray, g: np.ndarray, lo: int, span_us: int, block_us: int):
+    """``(median, spread, span_s)`` of the samples in ``[lo, lo + span_us)``: the per-axis
+    median, the largest per-axis spread of the ``block_us`` block means, the span covered;
+    None when it holds too few samples or blocks to tell a bias from motion."""
+    sel = (t >= lo) & (t < lo + int(span_us))
+    if int(sel.sum()) < 20:
+        return None
+    blocks = (t[sel] - lo) // int(block_us)
+    if np.unique(blocks).shape[0] < 5:
+        return None
     n = np.bincount(blocks)
     has = n > 0
     means = np.stack([np.bincount(blocks, weights=g[sel, a])[has] / n[has] for a in range(3)],
                      axis=1)
     spread = float((means.max(axis=0) - means.min(axis=0)).max())
-    if spread > max_spread:
+    return np.median(g[sel], axis=0), spread, (int(t[sel][-1]) - lo) * 1e-6
+
+
+def still_bias(imu: Imu, span_us: int = STILL_SPAN_US, block_us: int = STILL_BLOCK_US,
+               max_spread: float = STILL_SPREAD_RAD_S, max_bias: float = BIAS_MAX_RAD_S,
+               search_us: int = STILL_SEARCH_US, step_us: int = STILL_STEP_US
+               ) -> BiasEstimate:
+    """The gyro bias from the IMU's first ``span_us`` when the camera is still there (module
+    docstring): the per-axis median, if every ``block_us`` block mean lies within
+    ``max_spread`` of every other on each axis and the median's norm is at most ``max_bias``.
+    When that span moves: the median of the medians of the still spans starting every
+    ``step_us`` within ``search_us``."""
+    t = np.asarray(imu.t_us, dtype=np.int64)
+    g = np.asarray(imu.gyro, dtype=np.float64)
+    if t.shape[0] == 0:
+        return BiasEstimate(None, "no IMU samples")
+    t0 = int(t[0])
+    first = _span_test(t, g, t0, span_us, block_us)
+    if first is None:
+        return BiasEstimate(None, f"too few IMU samples in the first {span_us / 1e6:g} s to "
+                                  f"tell a bias from motion")
+    b, spread, span_s = first
+    if spread <= max_spread:
+        if float(np.linalg.norm(b)) > max_bias:
+            return BiasEstimate(None, f"the IMU reads a steady {np.linalg.norm(b):.3f} rad/s "
+                                      f"in its first {span_s:.2f} s (> {max_bias:g}: a turn, "
+                                      f"not a bias): raw gyro kept")
+        return BiasEstimate(b, f"gyro bias ({b[0]:.4f}, {b[1]:.4f}, {b[2]:.4f}) rad/s "
+                               f"estimated over the IMU's still first {span_s:.2f} s and "
+                               f"subtracted (--gyro-bias none keeps the raw gyro)")
+    still = []
+    end = min(int(t[-1]) - int(span_us), t0 + int(search_us))
+    for lo in range(t0 + int(step_us), end + 1, int(step_us)):
+        r = _span_test(t, g, lo, span_us, block_us)
+        if r is not None and r[1] <= max_spread and float(np.linalg.norm(r[0])) <= max_bias:
+            still.append((lo, r[0]))
+    if not still:
         return BiasEstimate(None, f"the IMU moves in its first {span_s:.2f} s "
                                   f"({block_us / 1000:g} ms means spread {spread:.3f} rad/s > "
-                                  f"{max_spread:g}): raw gyro kept")
-    b = np.median(g[sel], axis=0)
-    if float(np.linalg.norm(b)) > max_bias:
-        return BiasEstimate(None, f"the IMU reads a steady {np.linalg.norm(b):.3f} rad/s in its "
-                                  f"first {span_s:.2f} s (> {max_bias:g}: a turn, not a bias): "
-                                  f"raw gyro kept")
+                                  f"{max_spread:g}) and is still in no {span_us / 1e6:g} s span "
+                                  f"of its first {search_us / 1e6:g} s: raw gyro kept")
+    b = np.median(np.stack([m for _, m in still]), axis=0)
     return BiasEstimate(b, f"gyro bias ({b[0]:.4f}, {b[1]:.4f}, {b[2]:.4f}) rad/s estimated "
-                           f"over the IMU's still first {span_s:.2f} s and subtracted "
-                           f"(--gyro-bias none keeps the raw gyro)")
+                           f"over {len(still)} still {span_us / 1e6:g} s spans of the IMU from "
+                           f"{(still[0][0] - t0) * 1e-6:.1f} s (its first second moves) and "
+                           f"subtracted (--gyro-bias none keeps the raw gyro)")
 
 
 def subtract_bias(imu: Imu, bias) -> Imu:

@@ -379,6 +379,18 @@ def test_still_bias_declines_motion_and_turns():
     swing[:, 1] = 0.1 * np.sin(2 * np.pi * 2 * t * 1e-6)
     moving = still_bias(Imu(t, noise + swing))
     assert moving.bias is None and "moves" in moving.reason, moving
+    # handled for its first 1.3 s, then set down: the still spans after it give the bias
+    t6 = np.arange(0, 6_000_000, 1000)
+    noise6 = rng.normal(0, 0.003, (t6.size, 3))
+    handled = noise6 + [0.02, -0.01, 0.005]
+    handled[t6 < 1_300_000, 1] += 0.1 * np.sin(2 * np.pi * 2 * t6[t6 < 1_300_000] * 1e-6)
+    later = still_bias(Imu(t6, handled))
+    assert np.allclose(later.bias, [0.02, -0.01, 0.005], atol=5e-4), later
+    assert "still 1 s spans of the IMU from 1.5 s" in later.reason, later
+    # one span of a slow steady turn (2 deg/s) among the still ones does not set it
+    panned = handled.copy()
+    panned[(t6 >= 2_000_000) & (t6 < 3_200_000), 2] += 0.035
+    assert np.allclose(still_bias(Imu(t6, panned)).bias, [0.02, -0.01, 0.005], atol=1e-3)
     # a steady turn of 0.1 rad/s (5.7 deg/s) is not a bias
     turn = still_bias(Imu(t, noise + [0.0, 0.1, 0.0]))
     assert turn.bias is None and "a turn, not a bias" in turn.reason, turn
