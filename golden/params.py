@@ -58,8 +58,8 @@ class AlgorithmParams:
       over at least 2.5 periods (a lamp or a screen, :mod:`evcollide.host.flicker`); host-side,
       after the clustering, like ``min_extent``: no part of the golden model or the RTL.
     - ``flicker_filter_us``: ``None`` (off) or a tolerance in microseconds: the host drops, before
-      the pipeline, every event whose pixel fired with its polarity one and two periods of 100
-      or 120 Hz light before it within the tolerance (a room lit by flickering lamps:
+      the pipeline, every event whose pixel fired with its polarity in two of the four periods
+      of 100 or 120 Hz light before it, within the tolerance (a room lit by flickering lamps:
       :class:`evcollide.host.flicker.FlickerFilter`); host-side, no part of the golden model or
       the RTL.
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
@@ -157,8 +157,8 @@ PROFILES: dict[str, AlgorithmParams] = {
     # Detections of a flickering lamp or screen (events locked to 100 / 120 Hz light, R >= 0.8:
     # a box of lamp events alone, not a lamp merged with a moving object) are dropped by the
     # host after the clustering (host/flicker.py; docs/evaluation.md, "Flicker"), and before
-    # the pipeline every event whose pixel fired one and two periods of that light before it
-    # (within 0.5 ms: a room lit by flickering lamps, where each surface has its own phase).
+    # the pipeline every event whose pixel fired in two of the four periods of that light
+    # before it (within 0.5 ms: a room lit by flickering lamps, each surface at its phase).
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="close_open", support=1, eps=20.0,
                                warp_reference="centre", flicker_lock=0.8,

@@ -125,9 +125,10 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                    help="drop detections whose events lock to 100 / 120 Hz light with R >= "
                         "this (a lamp, a screen; the default profile's 0.8); none keeps them")
     g.add_argument("--flicker-filter", dest="flicker_filter_us", default=None, metavar="US|none",
-                   help="drop events whose pixel fired one and two periods of 100 / 120 Hz "
-                        "light before them, within US microseconds (a room lit by flickering "
-                        "lamps; the default profile's 500); none keeps them")
+                   help="drop events whose pixel fired with their polarity in two of the four "
+                        "periods of 100 / 120 Hz light before them, within US microseconds (a "
+                        "room lit by flickering lamps; the default profile's 500); none keeps "
+                        "them")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
     g.add_argument("--cluster", default="fast",
                    help="fast (exact DBSCAN fast path), sklearn, optics, meanshift or kmeans")

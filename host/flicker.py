@@ -27,9 +27,10 @@ a stable phase whatever its waveform (two of four: a period missed now and then,
 by more than the tolerance once, still caught); a moving object's texture passes a pixel at no
 fixed period (chance matches at ``r`` events a second per pixel and polarity: about
 ``6 (2 tol r)^2`` of its events, 0.6 % at 50 events a second and 0.5 ms; a walker loses 1 %).
-An event in the stream's first four periods, without that history, also counts the four periods
-after it (as far as the events of the call reach: the filter sees a whole window at a time). A source that fires in fewer than
-half of its periods passes.
+An event in the stream's first four periods, without that history, also counts the four
+periods after it (as far as the events of the call reach: the filter sees a whole window at a
+time). A source that fires in fewer than half of its periods passes. Light at a divisor of
+those periods (50 / 60 Hz, 200 / 240 Hz, PWM at multiples of them) matches too.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ class FlickerFilter:
     """Drops events of pixels that fire at the period of mains light (module docstring).
 
     ``__call__(events)`` (sorted by time, consecutive calls consecutive in time: a run's
-    windows) returns the events kept and keeps the last ``2 P + tol`` of events for the next
+    windows) returns the events kept and keeps the last ``4 P + tol`` of events for the next
     call. ``seen`` / ``dropped`` count events. Cost O(n log n) a call (one sort), no loop over
     events."""
 
@@ -121,7 +122,7 @@ class FlickerFilter:
         if self._t_first is None:
             self._t_first = int(t[0])
         # events with less than the look-back of history before them (the stream's start)
-        # look forward instead, as far as this call's events reach
+        # also look forward, as far as this call's events reach
         early = t[n_old:] < self._t_first + self._back
         t = t - int(t[0])
         key = ((hist["y"].astype(np.int64) * self.width + hist["x"].astype(np.int64)) * 2
