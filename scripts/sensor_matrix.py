@@ -54,10 +54,12 @@ class Sensor:
     hot_pixels: int
 
 
-#: Sensors and lenses a user is likely to bring (focal lengths: DAVIS240/346 with 4.5 mm,
+#: Sensors and lenses a user is likely to bring (focal lengths: DVS128 with 4.5 mm, 40 um
+#: pixels (the sensor of the DvsGesture dataset; not in the default set); DAVIS240/346 with 4.5 mm,
 #: 18.5 / 18.5 um pixels; DVXplorer 640 x 480 with 4.5 mm, 9 um; Prophesee Gen3 (VGA,
 #: 15 um) with 8 mm; Gen4 / IMX636 (1280 x 720, 4.86 um) with 4 mm).
 SENSORS = {
+    "dvs128": Sensor("dvs128", 128, 128, 112.0, ".txt", None, 2),
     "davis240": Sensor("davis240", 240, 180, 243.0, ".txt", None, 3),
     "davis346": Sensor("davis346", 346, 260, 243.0, ".aedat4", None, 6),
     "dvxplorer": Sensor("dvxplorer", 640, 480, 500.0, ".aedat4", None, 20),
@@ -274,7 +276,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for sname in a.sensor or list(SENSORS):
+    for sname in a.sensor or [s for s in SENSORS if s != "dvs128"]:
         s = SENSORS[sname]
         for scene in a.scene or list(SCENES):
             t0 = time.perf_counter()
