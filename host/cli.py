@@ -486,7 +486,12 @@ def _run_to_outputs(rec, cam, omega, params, args, outputs: _Outputs, ground_tru
                "gyro_bias_rad_s": (None if omega.bias is None
                                    else [round(float(v), 6) for v in omega.bias]),
                "detections": outputs.detections, "flicker_dropped": flicker,
+               "flicker_filtered": (None if getattr(cfg.event_filter, "flicker", None) is None
+                                    or "flicker_filter" in stats.extra
+                                    else int(cfg.event_filter.flicker.dropped)),
                "seconds": round(time.perf_counter() - t0, 3)}
+    if "flicker_filter" in stats.extra and not outputs.quiet:
+        print(f"note: flicker filter {stats.extra['flicker_filter']}", file=sys.stderr)
     outputs.finish(summary, error)
     if True:  # the summary is printed even with --quiet
         print(f"summary: {summary['windows']} windows, {summary['events']} events, "

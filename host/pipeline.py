@@ -206,8 +206,17 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
                                 "FILE or --intrinsics fx,fy,cx,cy, or --warp seed|none")
     engine = make_engine(cfg.engine, params, camera, cfg.warp)
     stats = stats if stats is not None else WindowStats()
-    if (cfg.engine == "rtl" and chunks is None and cfg.event_filter is None
+    filt = cfg.event_filter
+    # the profile's flicker filter alone does not keep the RTL from the file's own words (the
+    # board has no such filter either); a filter the user asked for does
+    flicker_only = (filt is not None and getattr(filt, "flicker", None) is not None
+                    and getattr(filt, "activity", 0) is None
+                    and getattr(filt, "polarity", 0) is None)
+    if (cfg.engine == "rtl" and chunks is None and (filt is None or flicker_only)
             and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")):
+        if flicker_only:
+            stats.extra["flicker_filter"] = ("not applied: --engine rtl decodes the RAW EVT "
+                                             "3.0 words itself, as the board does")
         for out in engine.run_words(rec.words(), omega.camera_omega,
                                     max_windows=cfg.max_windows, keep_events=keep_events,
                                     stats=stats):

@@ -368,6 +368,46 @@ def test_flicker_filter_in_detect_and_truth(tmp_path, capsys):
             "none, not '5000'") in capsys.readouterr().err
 
 
+def test_flicker_filter_leaves_the_rtl_its_raw_words(monkeypatch):
+    # --engine rtl on a RAW EVT 3.0 file feeds the file's words to the RTL's own decoder (as
+    # the board); the default profile's flicker filter alone does not take that path away (it
+    # is not applied, and the run says so), an activity filter the user asked for does
+    from evcollide.golden.params import profile
+    from evcollide.golden.types import Camera
+    from evcollide.host import pipeline
+    from evcollide.host.filters import EventFilter
+    from evcollide.host.windows import WindowStats
+
+    class Words:
+        format, path, where, origin_kind = "evt3", "f.raw", str, "byte"
+
+        def words(self):
+            return iter(())
+
+        def chunks(self):
+            return iter(())
+
+    class Engine:
+        def run_words(self, blocks, omega_for, **kw):
+            return iter(())
+
+        def process(self, *a, **kw):
+            raise AssertionError("not the word path")
+
+    monkeypatch.setattr(pipeline, "make_engine", lambda *a: Engine())
+    cam = Camera(32, 24)
+    for act, word_path in ((None, True), (1000, False)):
+        cfg = pipeline.RunConfig(profile("default"), warp="none", engine="rtl",
+                                 event_filter=EventFilter(32, 24, act, None, 500))
+        stats = WindowStats()
+        called = []
+        monkeypatch.setattr(Engine, "run_words", lambda self, *a, **kw: called.append(1)
+                            or iter(()))
+        list(pipeline.run(Words(), cam, pipeline.OmegaSource(cam), cfg, stats=stats))
+        assert bool(called) == word_path, act
+        assert ("flicker_filter" in stats.extra) == word_path, stats.extra
+
+
 def _noise(rng, rate_hz, t0, t1, width, height):
     n = int(rng.poisson(rate_hz * (t1 - t0) * 1e-6 * width * height))
     return make_events(np.sort(rng.integers(t0, t1, n)), rng.integers(0, width, n),
