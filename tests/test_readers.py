@@ -740,6 +740,32 @@ def test_bad_line_far_into_the_file(tmp_path):
     assert str(e.value) == f"{p}:15433: expected 4 integers (t x y p), got '15432 1 2 z'"
 
 
+def test_text_with_a_header_line(tmp_path):
+    # CSV exports name their columns in a first line, in their own order: the header sets the
+    # order (names case-insensitive, quoted or not), the time's unit is told from its values
+    # (integers: us; decimals: s); --format dissertation reads the same; a bad value names
+    # its line
+    ev = [(100, 3, 4, 1), (250, 5, 6, 0), (400, 7, 8, 1)]
+    expect = np.array(ev, dtype=EVENT_DTYPE)
+    files = {
+        "dv.csv": "timestamp,x,y,polarity\n" + "".join(f"{t},{x},{y},{p}\n" for t, x, y, p in ev),
+        "mv.csv": "# exported\nx,y,p,t\n" + "".join(f"{x},{y},{p},{t}\n" for t, x, y, p in ev),
+        "sec.txt": '"X" "Y" "T" "POL"\n' + "".join(f"{x} {y} {t * 1e-6:.6f} {p}\n"
+                                                  for t, x, y, p in ev),
+    }
+    for name, text in files.items():
+        p = write(tmp_path, name, text)
+        assert detect_format(p) == ("rpg" if name == "sec.txt" else "dissertation"), name
+        got = collect(open_recording(p))[0]
+        assert np.array_equal(got, expect), (name, got)
+    got = collect(open_recording(tmp_path / "dv.csv", "dissertation"))[0]
+    assert np.array_equal(got, expect)
+    p = write(tmp_path, "bad.csv", "x,y,p,t\n3,4,1,100\n5,6,2,200\n")
+    with pytest.raises(InputError) as e:
+        collect(open_recording(p))
+    assert str(e.value) == f"{p}:3: polarity must be 0, 1 or -1, got 2"
+
+
 def test_bad_files(tmp_path):
     cases = [
         (write(tmp_path, "empty.txt", b""), "{p}: file is empty"),
@@ -749,8 +775,12 @@ def test_bad_files(tmp_path):
          "{p}: unknown format (not AEDAT, RAW or DAT with a '%' header, Event Stream, HDF5, a "
          "ROS bag, or text 't x y p'); formats: dissertation, rpg, aedat4, aedat2, aedat3, "
          "evt2, evt3, evt21, dat, es, hdf5, rosbag"),
-        (write(tmp_path, "hdr.txt", "t x y p\n1 2 3 1\n"),
-         "{p}:1: expected 4 numbers (t x y p), got 't x y p'"),
+        (write(tmp_path, "hdr.txt", "t x y q\n1 2 3 1\n"),
+         "{p}:1: header 't x y q' does not name the four event columns t, x, y, p (e.g. "
+         "timestamp,x,y,polarity)"),
+        (write(tmp_path, "words.txt", "a, b\n1 2 3 1\n"),
+         "{p}:1: header 'a b' does not name the four event columns t, x, y, p (e.g. "
+         "timestamp,x,y,polarity)"),
         (tmp_path / "missing.txt", "{p}: no such file"),
         (write(tmp_path, "fake.aedat4", b"#!AER-DAT4.0\r\n"), "{p}: truncated AEDAT4 header"),
     ]

@@ -89,7 +89,7 @@ def detect_format(path: str | Path) -> str:
             raise InputError(f"{path}: RAW format {hdr.format!r} is not supported "
                              f"(evt2, evt21, evt3)")
         return hdr.format
-    kind, line, tokens = sniff_text(path)
+    kind, line, tokens = sniff_text(path, header=True)
     if kind is not None:
         return kind
     if path.suffix.lower() == ".raw":

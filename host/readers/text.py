@@ -14,6 +14,12 @@ error names ``file:LINE``. Memory stays bounded by the block size, whatever the 
   so this equals the decimal value rounded to the microsecond except where the product falls on
   a tie). x and y must be integral.
 * polarity 0, 1 or -1 (-1 is mapped to 0); coordinates 0..65535; time finite.
+* A **header line** naming the four columns, in any order, before the first event (as CSV
+  exports write: ``timestamp,x,y,polarity``, ``x,y,p,t``; names ``t``, ``ts``, ``time``,
+  ``timestamp`` (also with ``_us`` or ``_s``), ``x``, ``y``, ``p``, ``pol``, ``polarity``,
+  ``on``; case and quotes ignored) sets the column order (session 9); the unit of the time is
+  still told from its values: integers are microseconds (``dissertation``), decimals seconds
+  (``rpg``). A header naming anything else is an error that names it.
 """
 
 from __future__ import annotations
@@ -42,6 +48,12 @@ _SEP = np.zeros(256, dtype=bool)
 _SEP[[9, 10, 13, 32, 44]] = True          # tab, LF, CR, space, comma
 _INT_RE = re.compile(rb"[+-]?\d+")
 _FLOAT_RE = re.compile(rb"[+-]?(\d+\.?\d*([eE][+-]?\d+)?|\.\d+([eE][+-]?\d+)?|nan|inf)", re.I)
+#: Header names of the event columns (module docstring), lower case.
+_HEADER_NAMES = {**{n: "t" for n in ("t", "ts", "time", "timestamp", "t_us", "ts_us", "time_us",
+                                     "timestamp_us", "t_s", "time_s", "timestamp_s")},
+                 "x": "x", "y": "y",
+                 **{n: "p" for n in ("p", "pol", "polarity", "on")}}
+_NAME_RE = re.compile(rb"[A-Za-z_\"'][A-Za-z0-9_\"'\[\]]*")
 
 
 def _show(text: bytes) -> str:
@@ -72,8 +84,9 @@ def _parse(text: str, dtype) -> np.ndarray | None:
 
 
 def _scan(buf: bytes, first_line: int, ncols: int, dtype, where, columns: str,
-          noun: str) -> _Block:
-    """Tokenise and parse one block of whole lines (see the module docstring)."""
+          noun: str, skip_line: int | None = None) -> _Block:
+    """Tokenise and parse one block of whole lines (see the module docstring); line
+    ``skip_line`` (1-based, a header) counts as a comment."""
     b = np.frombuffer(buf, dtype=np.uint8)
     nl = np.flatnonzero(b == 10)
     n_lines = int(nl.shape[0]) + int(b.shape[0] > 0 and b[-1] != 10)
@@ -88,6 +101,8 @@ def _scan(buf: bytes, first_line: int, ncols: int, dtype, where, columns: str,
     first[1:] = tline[1:] != tline[:-1]
     comment = np.zeros(n_lines, dtype=bool)
     comment[tline[first & (b[tpos] == 35)]] = True
+    if skip_line is not None and first_line <= skip_line < first_line + n_lines:
+        comment[skip_line - first_line] = True
     counts = np.bincount(tline, minlength=n_lines)
     counts[comment] = 0
     bad = np.flatnonzero((counts != 0) & (counts != ncols))
@@ -129,10 +144,12 @@ def _scan(buf: bytes, first_line: int, ncols: int, dtype, where, columns: str,
 
 def iter_text_table(path: str | Path, ncols: int, dtype=np.float64, columns: str = "",
                     noun: str = "numbers", block_bytes: int = BLOCK_BYTES,
-                    progress: dict | None = None) -> Iterator[_Block]:
+                    progress: dict | None = None, skip_line: int | None = None
+                    ) -> Iterator[_Block]:
     """Stream a whitespace/comma separated numeric table ``block_bytes`` at a time: blocks of
     ``values`` (n, ncols) and 1-based ``lines``. ``progress["bytes_read"]`` (if given) is kept
-    up to date. A line longer than 1 MiB is an error (memory stays bounded)."""
+    up to date. A line longer than 1 MiB is an error (memory stays bounded). ``skip_line``:
+    a header line, read as a comment."""
     path = Path(path)
     line_no = 1
     carry = b""
@@ -143,7 +160,7 @@ def iter_text_table(path: str | Path, ncols: int, dtype=np.float64, columns: str
                 progress["bytes_read"] = progress.get("bytes_read", 0) + len(data)
             if not data:
                 if carry:
-                    yield _scan(carry, line_no, ncols, dtype, path, columns, noun)
+                    yield _scan(carry, line_no, ncols, dtype, path, columns, noun, skip_line)
                 return
             buf = carry + data
             cut = buf.rfind(b"\n")
@@ -152,7 +169,8 @@ def iter_text_table(path: str | Path, ncols: int, dtype=np.float64, columns: str
                     raise InputError.at(path, line_no, "line longer than 1 MiB")
                 carry = buf
                 continue
-            block = _scan(buf[:cut + 1], line_no, ncols, dtype, path, columns, noun)
+            block = _scan(buf[:cut + 1], line_no, ncols, dtype, path, columns, noun,
+                          skip_line)
             line_no += block.n_lines
             carry = buf[cut + 1:]
             yield block
@@ -167,27 +185,63 @@ def read_text_table(path, ncols, dtype=np.float64, columns="", noun="numbers"):
             np.concatenate([b.lines for b in blocks]))
 
 
-def sniff_text(path: str | Path, limit: int = 1 << 16):
-    """Look at the first data line (not blank, not ``#``) within the first ``limit`` bytes:
-    returns ``(kind, line_no, tokens)`` where kind is "dissertation" (first token an
-    integer), "rpg" (a decimal or exponent number), or None (not a number, binary data, or no
-    data line: then line_no is None when there is none)."""
+def _head_lines(path, limit: int):
+    """``(line_no, tokens)`` of the data lines (not blank, not ``#``) in the first ``limit``
+    bytes; None for binary data."""
     with open(path, "rb") as f:
         head = f.read(limit)
     if b"\0" in head:
-        return None, None, []
+        return None
     lines = head.split(b"\n")
     if len(head) == limit and len(lines) > 1:
         lines = lines[:-1]                                  # last one may be cut
-    for i, line in enumerate(lines):                        # bounded: the first data line
+    out = []
+    for i, line in enumerate(lines):
         tokens = line.replace(b",", b" ").split()
-        if not tokens or tokens[0].startswith(b"#"):
-            continue
-        if _INT_RE.fullmatch(tokens[0]):
-            return "dissertation", i + 1, tokens
-        if _FLOAT_RE.fullmatch(tokens[0]):
-            return "rpg", i + 1, tokens
-        return None, i + 1, tokens
+        if tokens and not tokens[0].startswith(b"#"):
+            out.append((i + 1, tokens))
+    return out
+
+
+def sniff_header(path: str | Path, limit: int = 1 << 16) -> tuple[int, tuple] | None:
+    """``(line_no, order)`` when the first data line names the four event columns (module
+    docstring): ``order`` the file's column of t, x, y and p; None when it holds no names.
+    InputError when it holds names that are not four distinct event columns."""
+    found = _head_lines(path, limit)
+    if not found or not all(_NAME_RE.fullmatch(tok) for tok in found[0][1]):
+        return None
+    line_no, tokens = found[0]
+    names = [tok.decode("latin-1").strip("\"'").lower() for tok in tokens]
+    canon = [_HEADER_NAMES.get(n.replace("[us]", "_us").replace("[s]", "_s")) for n in names]
+    if None in canon or sorted(canon) != ["p", "t", "x", "y"]:
+        raise InputError.at(path, line_no, f"header {' '.join(names)!r} does not name the four "
+                                           f"event columns t, x, y, p (e.g. timestamp,x,y,"
+                                           f"polarity)")
+    return line_no, tuple(canon.index(c) for c in ("t", "x", "y", "p"))
+
+
+def sniff_text(path: str | Path, limit: int = 1 << 16, header: bool = False):
+    """Look at the first data line (not blank, not ``#``) within the first ``limit`` bytes:
+    returns ``(kind, line_no, tokens)`` where kind is "dissertation" (first token an
+    integer), "rpg" (a decimal or exponent number), or None (not a number, binary data, or no
+    data line: then line_no is None when there is none). ``header``: a first line naming the
+    event columns (:func:`sniff_header`) is passed over, and the kind is that of the time
+    column of the line after it."""
+    found = _head_lines(path, limit)
+    if found is None:
+        return None, None, []
+    col = 0
+    if header and found:
+        h = sniff_header(path, limit)
+        if h is not None:
+            found, col = found[1:], h[1][0]
+    for line_no, tokens in found[:1]:
+        tok = tokens[col] if col < len(tokens) else tokens[0]
+        if _INT_RE.fullmatch(tok):
+            return "dissertation", line_no, tokens
+        if _FLOAT_RE.fullmatch(tok):
+            return "rpg", line_no, tokens
+        return None, line_no, tokens
     return None, None, []
 
 
@@ -252,6 +306,9 @@ class TextRecording(Recording):
         self.format = fmt
         self.block_bytes = BLOCK_BYTES
         self.bytes_read = 0
+        h = sniff_header(self.path) if self.path.is_file() else None
+        #: the header line and the file's columns of t, x, y, p (module docstring), or None
+        self.header_line, self.order = (None, None) if h is None else h
 
     def chunks(self, chunk_events: int = DEFAULT_CHUNK_EVENTS) -> Iterator[EventChunk]:
         if chunk_events < 1:
@@ -259,9 +316,10 @@ class TextRecording(Recording):
         dtype = np.int64 if self.format == "dissertation" else np.float64
         progress = {"bytes_read": 0}
         for block in iter_text_table(self.path, 4, dtype, EVENT_COLUMNS, "numbers",
-                                     self.block_bytes, progress):
+                                     self.block_bytes, progress, self.header_line):
             self.bytes_read = progress["bytes_read"]
-            ev = _to_events(block.values, block.lines, self.format, self.path)
+            values = block.values if self.order is None else block.values[:, self.order]
+            ev = _to_events(values, block.lines, self.format, self.path)
             for i in range(0, ev.shape[0], chunk_events):
                 yield EventChunk(ev[i:i + chunk_events], block.lines[i:i + chunk_events])
         self.bytes_read = progress["bytes_read"]
