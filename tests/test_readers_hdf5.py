@@ -15,12 +15,12 @@ from evcollide.host.readers.hdf5 import ECF_FILTER, Hdf5Recording
 h5py = pytest.importorskip("h5py")
 
 
-def _events(n, seed=0, t0=0):
+def _events(n, seed=0, t0=0, span_us=1_000_000, size=(640, 480)):
     rng = np.random.default_rng(seed)
     ev = np.zeros(n, EVENT_DTYPE)
-    ev["t"] = t0 + np.sort(rng.integers(0, 1_000_000, n))
-    ev["x"] = rng.integers(0, 640, n)
-    ev["y"] = rng.integers(0, 480, n)
+    ev["t"] = t0 + np.sort(rng.integers(0, span_us, n))
+    ev["x"] = rng.integers(0, size[0], n)
+    ev["y"] = rng.integers(0, size[1], n)
     ev["p"] = rng.integers(0, 2, n)
     return ev
 
@@ -155,13 +155,7 @@ T0_US = 1_506_117_000_000_000          # a ROS time of 2017, in microseconds
 
 
 def _davis_events(n, seed=0, t0=T0_US):
-    rng = np.random.default_rng(seed)
-    ev = np.zeros(n, EVENT_DTYPE)
-    ev["t"] = t0 + np.sort(rng.integers(0, 20_000_000, n))
-    ev["x"] = rng.integers(0, 346, n)
-    ev["y"] = rng.integers(0, 260, n)
-    ev["p"] = rng.integers(0, 2, n)
-    return ev
+    return _events(n, seed, t0, 20_000_000, (346, 260))
 
 
 def _rows(ev):
