@@ -184,21 +184,20 @@ def _params(args):
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
                      morphology=args.morphology, binning=args.binning, support=support)
-    for option, field, ok, what in (
+    for option, field, ok, what, kind in (
             ("--flicker-lock", "flicker_lock", lambda v: 0.0 < v <= 1.0,
-             "a number in (0, 1] or none"),
+             "a number in (0, 1] or none", float),
             ("--threshold-cap", "threshold_cap", lambda v: -1.0 <= v <= 1.0,
-             "a number in [-1, 1] or none"),
+             "a number in [-1, 1] or none", float),
             ("--gate-rad-s", "gate_rad_s", lambda v: np.isfinite(v) and v > 0,
-             "a positive number or none"),
+             "a positive number or none", float),
             ("--flicker-filter", "flicker_filter_us",
              lambda v: np.isfinite(v) and v == int(v) and 0 < v < 4166,
-             "a whole number of microseconds in 1..4165 or none")):
+             "a whole number of microseconds in 1..4165 or none", int)):
         text = getattr(args, field, None)
         if text is not None:
             v = _number_or_none(option, text, ok, what)
-            params = params.replace(**{field: int(v) if field == "flicker_filter_us"
-                                       and v is not None else v})
+            params = params.replace(**{field: None if v is None else kind(v)})
     ref = getattr(args, "warp_reference", None)
     if ref is not None:
         if ref not in WARP_REFERENCES:

@@ -209,9 +209,9 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
     filt = cfg.event_filter
     # the profile's flicker filter alone does not keep the RTL from the file's own words (the
     # board has no such filter either); a filter the user asked for does
-    flicker_only = (filt is not None and getattr(filt, "flicker", None) is not None
-                    and getattr(filt, "activity", 0) is None
-                    and getattr(filt, "polarity", 0) is None)
+    from evcollide.host.filters import EventFilter
+    flicker_only = (isinstance(filt, EventFilter) and filt.flicker is not None
+                    and filt.activity is None and filt.polarity is None)
     if (cfg.engine == "rtl" and chunks is None and (filt is None or flicker_only)
             and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")):
         if flicker_only:

@@ -32,8 +32,9 @@ with none of the pipeline's stages (no warp, no time score, no 4x4 morphology, n
    (50 / 60 Hz mains) and lock to that period, ``R >= flicker_lock`` (0.6) where ``R`` is the
    event-weighted mean over the two polarities of ``|mean(exp(2 pi i t / P))|`` (0 for
    uniformly spread times, 1 for events at one phase; :mod:`evcollide.host.flicker`), is a
-   lamp, a screen or a reflection of them: not a moving object. It becomes an *ignore* box (``synth.Box`` with ``moving`` false):
-   a detection on it is neither demanded nor a false alarm. A moving object's events are
+   lamp, a screen or a reflection of them: not a moving object. It becomes an *ignore* box
+   (``synth.Box`` with ``moving`` false): a detection on it is neither demanded nor a false
+   alarm. A moving object's events are
    spread over the period (``R`` about ``1 / sqrt(n)``); one seen only for a moment (its
    events within a few milliseconds) fails the span test and stays an object.
    Before step 1 (session 9), the events that :class:`evcollide.host.flicker.FlickerFilter`
@@ -252,16 +253,16 @@ def iter_recording_truth(windows, width: int, height: int,
     consecutive), one list per window; holds three windows of events at a time."""
     flick = (FlickerFilter(width, height, params.flicker_filter_us, params.flicker_periods_us)
              if params.flicker_filter_us else None)
-    buf: deque = deque()                     # (events, flicker flags) of windows k-1, k, k+1
+    buf: deque = deque()                     # _flagged windows k-1, k, k+1
 
     def truth(own: int) -> list[BoxT]:
-        kept = _without_flicker(list(buf), width, height)
+        kept = _without_flicker(list(buf))
         return window_truth(kept[own], kept[:own] + kept[own + 1:], width, height, params)
 
     first = True
     for win in windows:
         ev = win.events
-        buf.append((ev, flick.flicker(ev) if flick is not None else None))
+        buf.append(_flagged(ev, flick, width, height))
         if len(buf) == 2 and first:                  # window 0, its context window 1
             yield truth(0)
             first = False
@@ -272,19 +273,27 @@ def iter_recording_truth(windows, width: int, height: int,
         yield truth(len(buf) - 1)
 
 
-def _without_flicker(parts, width: int, height: int) -> list[np.ndarray]:
-    """The events of ``parts`` (``(events, flags)`` of consecutive windows; flags None: no
-    filter) less the flicker filter's events and every event of a pixel where they are at
-    least half of that pixel's events in ``parts`` (a lit pixel's light that the test let
-    through: a period it missed, a phase outside the tolerance)."""
+def _flagged(ev: np.ndarray, flick, width: int, height: int) -> tuple:
+    """One window for :func:`_without_flicker`: ``(events, flags, counts, flicker counts)``,
+    each computed once (a window serves as context of its neighbours too); flags and counts
+    None without a filter."""
+    if flick is None:
+        return ev, None, None, None
+    f = flick.flicker(ev)
+    return ev, f, _counts(ev, width, height), _counts(ev[f], width, height)
+
+
+def _without_flicker(parts) -> list[np.ndarray]:
+    """The events of ``parts`` (:func:`_flagged` of consecutive windows) less the flicker
+    filter's events and every event of a pixel where they are at least half of that pixel's
+    events in ``parts`` (a lit pixel's light that the test let through: a period it missed,
+    a phase outside the tolerance)."""
     if parts[0][1] is None:
-        return [ev for ev, _ in parts]
-    addr = [ev["y"].astype(np.int64) * width + ev["x"].astype(np.int64) for ev, _ in parts]
-    total = sum(np.bincount(a, minlength=width * height) for a in addr)
-    lit = sum(np.bincount(a[f], minlength=width * height) for a, (_, f) in zip(addr, parts))
-    bad = 2 * lit >= np.maximum(total, 1)
-    bad &= lit > 0
-    return [ev[~f & ~bad[a]] for a, (ev, f) in zip(addr, parts)]
+        return [p[0] for p in parts]
+    total = sum(p[2] for p in parts)
+    lit = sum(p[3] for p in parts)
+    bad = (2 * lit >= np.maximum(total, 1)) & (lit > 0)
+    return [ev[~f & ~bad[ev["y"], ev["x"]]] for ev, f, _, _ in parts]
 
 
 def recording_truth(rec, window_us: int, width: int, height: int,

@@ -16,9 +16,31 @@ import numpy as np
 
 from evcollide.golden.types import Camera, Imu
 
-__all__ = ["EventChunk", "Recording", "DEFAULT_CHUNK_EVENTS"]
+__all__ = ["EventChunk", "Recording", "DEFAULT_CHUNK_EVENTS", "STANDARD_GRAVITY",
+           "first_bad", "reason"]
 
 DEFAULT_CHUNK_EVENTS = 1 << 18
+#: m/s^2 per g: readers of files that store the accelerometer in m/s^2 convert to g (the unit
+#: of :class:`evcollide.golden.types.Imu` from AEDAT4).
+STANDARD_GRAVITY = 9.80665
+
+
+def first_bad(*checks) -> tuple[int, str] | None:
+    """``checks``: (bad_mask, message_fn(index)); the earliest flagged row and its message
+    (ties go to the earlier check), or None: how readers name the first bad event."""
+    best = None
+    for mask, msg in checks:
+        idx = np.flatnonzero(mask)
+        if idx.shape[0] and (best is None or idx[0] < best[0]):
+            best = (int(idx[0]), msg)
+    return None if best is None else (best[0], best[1](best[0]))
+
+
+def reason(e: BaseException) -> str:
+    """The first line of an exception's text (its type when it has none), for a one-line
+    InputError about a library's failure."""
+    text = " ".join(str(a) for a in e.args) if e.args else type(e).__name__
+    return text.splitlines()[0] if text else type(e).__name__
 
 
 @dataclass

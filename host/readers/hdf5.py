@@ -57,7 +57,8 @@ import numpy as np
 
 from evcollide.golden.types import EVENT_DTYPE, Imu
 from evcollide.host.errors import InputError
-from evcollide.host.readers.base import DEFAULT_CHUNK_EVENTS, EventChunk, Recording
+from evcollide.host.readers.base import (DEFAULT_CHUNK_EVENTS, STANDARD_GRAVITY, EventChunk,
+                                         Recording, first_bad, reason)
 
 __all__ = ["HDF5_MAGIC", "ECF_FILTER", "DAVIS346_SIZE", "is_hdf5", "Hdf5Recording"]
 
@@ -66,7 +67,6 @@ HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 ECF_FILTER = 0x8ECF
 #: The frame of MVSEC's DAVIS 346 cameras (width, height).
 DAVIS346_SIZE = (346, 260)
-STANDARD_GRAVITY = 9.80665
 _COLUMNS = ("x", "y", "t", "p")
 _INT64_US = float(2 ** 63)
 
@@ -122,7 +122,7 @@ class Hdf5Recording(Recording):
         try:
             f = h5py.File(self.path, "r")
         except OSError as e:
-            raise InputError(f"{self.path}: cannot open as HDF5 ({_reason(e)})") from None
+            raise InputError(f"{self.path}: cannot open as HDF5 ({reason(e)})") from None
         with f:
             self.layout, self.dataset, size, self.t_offset_us, self.count = self._find(f, group)
         self.width, self.height = size if size is not None else (None, None)
@@ -238,7 +238,7 @@ class Hdf5Recording(Recording):
                     f"{self.where(start)}: compressed with Prophesee's ECF codec (HDF5 filter "
                     f"0x8ECF), which needs Prophesee's hdf5_ecf plugin on HDF5_PLUGIN_PATH; or "
                     f"export the file to RAW or DAT with Metavision") from None
-            raise InputError(f"{self.where(start)}: cannot read ({_reason(e)})") from None
+            raise InputError(f"{self.where(start)}: cannot read ({reason(e)})") from None
 
     def _filters(self, f) -> set[int]:
         try:
@@ -308,18 +308,14 @@ class Hdf5Recording(Recording):
             ((p != 1) & (p != -1) & (p != 0),
              lambda i: f"polarity must be -1 or 1 (or 0 / 1), got {float(p[i])!r}"),
         ]
-        ok, message = rows.shape[0], None
-        for mask, say in checks:               # the first bad event; ties: the first check
-            b = np.flatnonzero(mask[:ok])
-            if b.shape[0]:
-                ok = int(b[0])
-                message = say(ok)
+        bad = first_bad(*checks)
+        ok = rows.shape[0] if bad is None else bad[0]
         ev = np.empty(ok, dtype=EVENT_DTYPE)
         ev["t"] = np.rint(us[:ok]).astype(np.int64)
         ev["x"] = x[:ok]
         ev["y"] = y[:ok]
         ev["p"] = p[:ok] == 1
-        return ev, (None if message is None else (ok, message))
+        return ev, bad
 
     def imu(self) -> Imu | None:
         """MVSEC: the group's ``imu`` and ``imu_ts`` (module docstring): gyro rad/s in the
@@ -359,7 +355,3 @@ class Hdf5Recording(Recording):
                             a[:, 0:3] / STANDARD_GRAVITY, None, f"{self.path}: {name}")
         return self._imu
 
-
-def _reason(e: BaseException) -> str:
-    text = " ".join(str(a) for a in e.args) if e.args else type(e).__name__
-    return text.splitlines()[0] if text else type(e).__name__

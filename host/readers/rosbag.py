@@ -128,7 +128,8 @@ import numpy as np
 
 from evcollide.golden.types import EVENT_DTYPE, Camera, Imu
 from evcollide.host.errors import InputError
-from evcollide.host.readers.base import DEFAULT_CHUNK_EVENTS, EventChunk, Recording
+from evcollide.host.readers.base import (DEFAULT_CHUNK_EVENTS, STANDARD_GRAVITY, EventChunk,
+                                         Recording, reason)
 from evcollide.host.readers.evt import DecodeCounters, Evt3State, decode_evt3_indexed
 
 __all__ = ["ROSBAG1_MAGIC", "EVENT_MSGTYPES", "ARRAY_MSGTYPES", "PACKET_MSGTYPE",
@@ -154,7 +155,6 @@ _CMP_TIME_HIGH, _CMP_TIME_LOW, _CMP_ADDR_X, _CMP_ADDR_Y, _CMP_BASE_Y, _CMP_VECT_
 _LIBCAER_EVENT = np.dtype([("data", "<u4"), ("ts", "<i4")])
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 CAMINFO_MSGTYPE = "sensor_msgs/msg/CameraInfo"
-STANDARD_GRAVITY = 9.80665
 
 # A ROS 1 dvs_msgs/Event as serialised: packed little-endian, 13 bytes.
 _ROS1_EVENT = np.dtype([("x", "<u2"), ("y", "<u2"), ("sec", "<u4"), ("nsec", "<u4"),
@@ -467,7 +467,7 @@ class RosbagRecording(Recording):
         try:
             return _Guarded(self.path, Reader2(self.path) if self.ros2 else Reader1(self.path))
         except Exception as e:                 # rosbags' ReaderError and friends
-            raise InputError(f"{self.path}: cannot read ROS bag ({_reason(e)})") from None
+            raise InputError(f"{self.path}: cannot read ROS bag ({reason(e)})") from None
 
     def _store(self):
         """The type store for deserialising (standard ROS types plus the event packages)."""
@@ -503,7 +503,7 @@ class RosbagRecording(Recording):
                         return
                     except Exception as e:
                         raise InputError(f"{self.path}: {topic} message {index}: cannot read "
-                                         f"({_reason(e)})") from None
+                                         f"({reason(e)})") from None
                     yield index, raw
                     index += 1
             finally:
@@ -544,7 +544,7 @@ class RosbagRecording(Recording):
             m = self._deserialize(raw, self.topics[self.topic])
         except Exception as e:
             raise InputError(f"{self.path}: {self.topic} message {index}: cannot decode "
-                             f"({_reason(e)})") from None
+                             f"({reason(e)})") from None
         es = m.events
         ev = np.empty(len(es), dtype=EVENT_DTYPE)
         ev["t"] = _us([e.ts.sec for e in es], [e.ts.nanosec for e in es])
@@ -764,7 +764,7 @@ class RosbagRecording(Recording):
                     self._camera_info = self._deserialize(raw, CAMINFO_MSGTYPE)
                 except Exception as e:
                     raise InputError(f"{self.path}: {topic} message {index}: cannot decode "
-                                     f"({_reason(e)})") from None
+                                     f"({reason(e)})") from None
                 break
         return self._camera_info
 
@@ -795,7 +795,7 @@ class RosbagRecording(Recording):
                     m = self._deserialize(raw, IMU_MSGTYPE)
                 except Exception as e:
                     raise InputError(f"{self.path}: {topic} message {index}: cannot decode "
-                                     f"({_reason(e)})") from None
+                                     f"({reason(e)})") from None
                 st = m.header.stamp
                 t.append((st.sec, st.nanosec))
                 g.append((m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z))
@@ -819,14 +819,10 @@ class _Guarded:
         try:
             self.reader.open()
         except Exception as e:
-            raise InputError(f"{self.path}: cannot read ROS bag ({_reason(e)})") from None
+            raise InputError(f"{self.path}: cannot read ROS bag ({reason(e)})") from None
         return self.reader
 
     def __exit__(self, *exc):
         self.reader.close()
         return False
 
-
-def _reason(e: BaseException) -> str:
-    text = " ".join(str(a) for a in e.args) if e.args else type(e).__name__
-    return text.splitlines()[0] if text else type(e).__name__

@@ -33,7 +33,8 @@ import numpy as np
 
 from evcollide.golden.types import EVENT_DTYPE, Camera, Imu
 from evcollide.host.errors import InputError
-from evcollide.host.readers.base import DEFAULT_CHUNK_EVENTS, EventChunk, Recording
+from evcollide.host.readers.base import (DEFAULT_CHUNK_EVENTS, EventChunk, Recording,
+                                         first_bad)
 
 __all__ = [
     "TextRecording", "RpgFolderRecording", "read_text_table", "iter_text_table",
@@ -203,11 +204,14 @@ def _head_lines(path, limit: int):
     return out
 
 
-def sniff_header(path: str | Path, limit: int = 1 << 16) -> tuple[int, tuple] | None:
+def sniff_header(path: str | Path, limit: int = 1 << 16, found=None
+                 ) -> tuple[int, tuple] | None:
     """``(line_no, order)`` when the first data line names the four event columns (module
     docstring): ``order`` the file's column of t, x, y and p; None when it holds no names.
-    InputError when it holds names that are not four distinct event columns."""
-    found = _head_lines(path, limit)
+    InputError when it holds names that are not four distinct event columns. ``found``: the
+    head's data lines if already read (:func:`_head_lines`)."""
+    if found is None:
+        found = _head_lines(path, limit)
     if not found or not all(_NAME_RE.fullmatch(tok) for tok in found[0][1]):
         return None
     line_no, tokens = found[0]
@@ -232,7 +236,7 @@ def sniff_text(path: str | Path, limit: int = 1 << 16, header: bool = False):
         return None, None, []
     col = 0
     if header and found:
-        h = sniff_header(path, limit)
+        h = sniff_header(path, limit, found)
         if h is not None:
             found, col = found[1:], h[1][0]
     for line_no, tokens in found[:1]:
@@ -243,17 +247,6 @@ def sniff_text(path: str | Path, limit: int = 1 << 16, header: bool = False):
             return "rpg", line_no, tokens
         return None, line_no, tokens
     return None, None, []
-
-
-def _first_bad(*checks) -> tuple[int, str] | None:
-    """``checks``: (bad_mask, message_fn(index)); the earliest flagged row and its message
-    (ties go to the earlier check)."""
-    best = None
-    for mask, msg in checks:
-        idx = np.flatnonzero(mask)
-        if idx.shape[0] and (best is None or idx[0] < best[0]):
-            best = (int(idx[0]), msg)
-    return None if best is None else (best[0], best[1](best[0]))
 
 
 def _to_events(values: np.ndarray, lines: np.ndarray, kind: str, where) -> np.ndarray:
@@ -280,7 +273,7 @@ def _to_events(values: np.ndarray, lines: np.ndarray, kind: str, where) -> np.nd
                        lambda i, n=name, v=v: f"coordinate {n}={_num(v[i])} exceeds 65535"))
     checks.append((~((p == 0) | (p == 1) | (p == -1)),
                    lambda i: f"polarity must be 0, 1 or -1, got {_num(p[i])}"))
-    bad = _first_bad(*checks)
+    bad = first_bad(*checks)
     if bad is not None:
         raise InputError.at(where, int(lines[bad[0]]), bad[1])
     ev = np.empty(values.shape[0], dtype=EVENT_DTYPE)
