@@ -296,7 +296,7 @@ class PipelineConfig:
     ``frac_bits`` (F, of the mean and threshold); ``time_shift`` (None: derived, see
     :attr:`time_shift`); ``warp`` (:class:`WarpFormat`, None: designed for the
     frame); ``cx_fx``, ``cy_fx`` (principal point with ``warp.coord_frac`` fraction bits, None:
-    the frame centre); ``score``, ``count_min``, ``morphology``, ``support`` (as in
+    the frame centre); ``score``, ``count_min``, ``morphology``, ``erode_rank``, ``support`` (as in
     AlgorithmParams; ``support`` > 0 puts the support stage before the 4x4 stages);
     ``status_bits`` (width of the status counters, which saturate); ``name`` (preset name);
     ``warp_origin_us`` (the warp's reference time, as an offset from the window start in
@@ -318,6 +318,7 @@ class PipelineConfig:
     score: str = "time"
     count_min: int = 1
     morphology: str = "open"
+    erode_rank: int = 16
     support: int = 0
     status_bits: int = 32
     name: str = "custom"
@@ -346,6 +347,7 @@ class PipelineConfig:
             raise ValueError(f"score must be one of {', '.join(SCORES)}, not {self.score!r}")
         morphology_stages(self.morphology)
         _set("support", _check_int("support", self.support, 0, 4))
+        _set("erode_rank", _check_int("erode_rank", self.erode_rank, 1, 16))
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
         W, T = self.window_us, self.time_bits
         if self.time_shift is None:
@@ -433,7 +435,7 @@ class PipelineConfig:
         kw = {"width": width, "height": height, "binning": params.binning,
               "window_us": int(params.window_us), "score": params.score,
               "count_min": int(params.count_min), "morphology": params.morphology,
-              "support": int(params.support), "warp_origin_us": int(params.warp_origin_us),
+              "erode_rank": int(params.erode_rank), "support": int(params.support), "warp_origin_us": int(params.warp_origin_us),
               "name": name}
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
@@ -620,6 +622,15 @@ class PipelineConfig:
         """Every line-buffered stage after the scanner, in order: ``support`` (when
         ``support`` > 0), then :attr:`morphology_stages`."""
         return (("support",) if self.support else ()) + self.morphology_stages
+
+    @property
+    def stage_ranks(self) -> tuple[int | None, ...]:
+        """Per :attr:`mask_stages` entry, the rank of an erosion (``erode_rank`` for the
+        opening's, the last one; 16 for the closing's) and None for the other stages."""
+        stages = self.mask_stages
+        last = max((n for n, s in enumerate(stages) if s == "erode"), default=-1)
+        return tuple((self.erode_rank if n == last else 16) if s == "erode" else None
+                     for n, s in enumerate(stages))
 
     @property
     def status_max(self) -> int:

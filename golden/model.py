@@ -35,7 +35,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .config import _STAGES, COEFF_NAMES, PipelineConfig, WindowCoeffs
-from .morphology import dilate4x4, erode4x4, support3x3
+from .morphology import check_rank, dilate4x4, rank_erode4x4, support3x3
 from .types import EVENT_DTYPE
 
 __all__ = [
@@ -662,13 +662,18 @@ class Support3x3:
 
 
 class Erode4x4:
-    """4x4 erosion, ``cv2.erode`` with ``np.ones((4, 4))``: anchor (2, 2), rows r-2..r+1 and
-    columns c-2..c+1, outside the image counts as set (golden.morphology.erode4x4)."""
+    """4x4 erosion of rank ``k`` (default 16): ``k = 16`` is ``cv2.erode`` with ``np.ones((4,
+    4))``: anchor (2, 2), rows r-2..r+1 and columns c-2..c+1, outside the image counts as set;
+    below 16 a pixel stays when at least ``k`` of its window are set, outside the image
+    counting as clear (golden.morphology.rank_erode4x4)."""
 
     op = "erode"
 
+    def __init__(self, k: int = 16):
+        self.k = check_rank(k)
+
     def __call__(self, mask: np.ndarray) -> np.ndarray:
-        return erode4x4(mask)
+        return rank_erode4x4(mask, self.k)
 
 
 class Dilate4x4:
@@ -784,7 +789,8 @@ class GoldenPipeline:
         self.scanner = Scanner(config)
         self.morphology = tuple(
             Support3x3(config.support) if s == "support" else
-            Erode4x4() if s == "erode" else Dilate4x4() for s in config.mask_stages)
+            Erode4x4(k) if s == "erode" else Dilate4x4()
+            for s, k in zip(config.mask_stages, config.stage_ranks))
         self.mask_output = MaskOutput(config)
 
     def check_events(self, events: np.ndarray, t_start_us: int) -> np.ndarray:

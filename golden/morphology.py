@@ -25,8 +25,8 @@ import numpy as np
 
 from .params import MORPHOLOGIES
 
-__all__ = ["KERNEL", "ANCHOR", "erode4x4", "dilate4x4", "open4x4", "close4x4",
-           "apply_morphology", "support3x3"]
+__all__ = ["KERNEL", "ANCHOR", "erode4x4", "dilate4x4", "rank_erode4x4", "open4x4",
+           "close4x4", "apply_morphology", "support3x3", "check_rank"]
 
 #: Kernel size (square) and the anchor OpenCV uses for it (row, column).
 KERNEL = 4
@@ -85,6 +85,37 @@ def dilate4x4(m: np.ndarray) -> np.ndarray:
     return _slide(_slide(m, 1, False, np.logical_or), 0, False, np.logical_or)
 
 
+def check_rank(k) -> int:
+    """``k`` as an int in 1..16 (the rank of a 4x4 erosion), else ValueError."""
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= int(k) <= 16:
+        raise ValueError(f"erosion rank must be an integer in 1..16, not {k!r}")
+    return int(k)
+
+
+def rank_erode4x4(m: np.ndarray, k: int) -> np.ndarray:
+    """"k of 16" erosion: ``out[r, c]`` is set iff at least ``k`` of the 16 pixels of
+    ``m[r-2:r+2, c-2:c+2]`` are set. ``k = 16`` is :func:`erode4x4` exactly (outside the image
+    counting as set, OpenCV's border). For ``k < 16`` outside the image counts as *clear*: with
+    OpenCV's border a pixel near the frame's corner would pass with no set pixel at all (12
+    of the top-left pixel's 16 lie outside), so the border would make detections of its own;
+    counting it clear, a pixel near the border needs ``k`` set pixels inside the frame like
+    any other. A sparse-tolerant erosion: an object whose mask has a few holes (one or two
+    events missing in a 4x4 patch) survives an opening with ``k`` = 12, where the AND of 16
+    removes it (docs/evaluation.md, "Ego-motion modes")."""
+    m = _check(m)
+    k = check_rank(k)
+    if k == 16:
+        return erode4x4(m)
+    h, w = m.shape
+    c = np.zeros((h + KERNEL, w + KERNEL), dtype=np.int32)
+    c[_BEFORE + 1:_BEFORE + 1 + h, _BEFORE + 1:_BEFORE + 1 + w] = m
+    c = c.cumsum(0).cumsum(1)
+    # Window of output (r, c): padded rows r .. r+3, columns c .. c+3 (m's r-2 .. r+1).
+    total = c[KERNEL:, KERNEL:] - c[:-KERNEL, KERNEL:] - c[KERNEL:, :-KERNEL] \
+        + c[:-KERNEL, :-KERNEL]
+    return np.ascontiguousarray(total[:h, :w] >= k)
+
+
 def support3x3(m: np.ndarray, k: int) -> np.ndarray:
     """Raster-causal support filter: ``out[r, c]`` is set iff ``m[r, c]`` is set and at least
     ``k`` of its four neighbours that come *before* it in raster order are set: west ``(r,
@@ -123,13 +154,16 @@ def close4x4(m: np.ndarray) -> np.ndarray:
     return erode4x4(dilate4x4(m))
 
 
-def apply_morphology(m: np.ndarray, mode: str) -> np.ndarray:
+def apply_morphology(m: np.ndarray, mode: str, rank: int = 16) -> np.ndarray:
     """Apply one of :data:`golden.params.MORPHOLOGIES`: ``open`` (erode, dilate),
-    ``close_open`` (close then open: dilate, erode, erode, dilate) or ``none`` (a copy)."""
+    ``close_open`` (close then open: dilate, erode, erode, dilate) or ``none`` (a copy). The
+    opening's erosion is the rank-``rank`` erosion (:func:`rank_erode4x4`; 16: the AND of 16);
+    the closing's is always the full one."""
+    rank = check_rank(rank)
     if mode == "open":
-        return open4x4(m)
+        return dilate4x4(rank_erode4x4(m, rank))
     if mode == "close_open":
-        return open4x4(close4x4(m))
+        return dilate4x4(rank_erode4x4(close4x4(m), rank))
     if mode == "none":
         return _check(m).copy()
     raise ValueError(f"morphology must be one of {', '.join(MORPHOLOGIES)}, not {mode!r}")

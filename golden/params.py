@@ -46,6 +46,10 @@ class AlgorithmParams:
     - ``count_min``: the count test's minimum number of events in a pixel.
     - ``morphology``: ``open`` (erode, dilate), ``close_open`` (dilate, erode, erode, dilate),
       or ``none``; always with the 4x4 kernel and OpenCV's anchor and borders.
+    - ``erode_rank``: k in 1..16, the rank of the opening's erosion: a pixel stays when at
+      least k of its 4x4 window are set (16, the published AND of 16, is OpenCV's erosion;
+      below 16 outside the frame counts as clear: :func:`golden.morphology.rank_erode4x4`).
+      The closing's erosion (``close_open``) is always the full one.
     - ``support``: 0 (off) or k in 1..4: before the morphology a mask bit is kept only when at
       least k of its four neighbours before it in raster order (west, north-west, north,
       north-east) are set (:func:`golden.morphology.support3x3`), which removes isolated
@@ -79,6 +83,7 @@ class AlgorithmParams:
     score: str = "time"
     count_min: int = 1
     morphology: str = "open"
+    erode_rank: int = 16
     support: int = 0
     binning: int = 1
     eps: float = 50.0
@@ -101,6 +106,9 @@ class AlgorithmParams:
         if isinstance(self.support, bool) or int(self.support) != self.support \
                 or not 0 <= int(self.support) <= 4:
             raise ValueError(f"support must be an integer in 0..4, not {self.support!r}")
+        if isinstance(self.erode_rank, bool) or int(self.erode_rank) != self.erode_rank \
+                or not 1 <= int(self.erode_rank) <= 16:
+            raise ValueError(f"erode_rank must be an integer in 1..16, not {self.erode_rank!r}")
         if int(self.count_min) < 1:
             raise ValueError(f"count_min must be >= 1, not {self.count_min!r}")
         if self.threshold_cap is not None and not -1.0 <= float(self.threshold_cap) <= 1.0:

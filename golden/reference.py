@@ -28,7 +28,8 @@ from the published code):
    iff ``count >= params.count_min``; ``time_and_count`` / ``time_or_count`` combine the two.
 8. **Morphology**: the support filter when ``params.support`` > 0
    (:func:`golden.morphology.support3x3`), then ``params.morphology``
-   (:func:`golden.morphology.apply_morphology`).
+   (:func:`golden.morphology.apply_morphology`, the opening's erosion of rank
+   ``params.erode_rank``).
 
 Everything is vectorised over events and pixels.
 """
@@ -219,7 +220,8 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
         score_mask = time_ok & count_ok
     else:  # time_or_count (AlgorithmParams validates the name)
         score_mask = time_ok | count_ok
-    mask = apply_morphology(support3x3(score_mask, params.support), params.morphology)
+    mask = apply_morphology(support3x3(score_mask, params.support), params.morphology,
+                            params.erode_rank)
     return WindowImages(count=count, time_sum=tsum_flat.reshape(gh, gw), score=score,
                         score_mask=score_mask, mask=mask, events=int(events.shape[0]),
                         events_in_frame=n_in, dropped_out_of_frame=int(events.shape[0]) - n_in,

@@ -36,14 +36,14 @@ Timing:
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, Value
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .checks import check_int, reject
 
-__all__ = ["Support3x3", "Erode4x4", "Dilate4x4", "MorphologyChain"]
+__all__ = ["Support3x3", "Erode4x4", "RankErode4x4", "Dilate4x4", "MorphologyChain"]
 
 
 def _skid_output(m: Module):
@@ -93,13 +93,27 @@ class _MaskStage(wiring.Component):
 
 
 class _Morph4x4(_MaskStage):
-    """Common implementation; subclasses set ``_fill`` (the border value) and ``_op``."""
+    """Common implementation. Subclasses set ``_fill`` (an input pixel outside the frame),
+    ``_hbits`` (width of a horizontal sample ``h``), ``_hop`` (the 4-wide row operation on
+    bits, giving ``h``), ``_hfill`` (``h`` of a row outside the frame) and ``_vop`` (the
+    4-high column operation on ``h`` samples, giving the output bit)."""
 
     _fill: int
+    _hbits = 1
     _name: str
     #: Widths above this register the line buffer's read address and write (see elaborate):
     #: all of them (the tests raise it to run the combinational form too).
     REGISTERED_FROM = 1
+
+    @property
+    def _hfill(self):
+        return self._fill
+
+    def _hop(self, *bits):
+        return self._op(*bits)
+
+    def _vop(self, *hs):
+        return self._op(*hs)
 
     @classmethod
     def _op(cls, *bits):
@@ -108,7 +122,9 @@ class _Morph4x4(_MaskStage):
     def elaborate(self, platform):
         m = Module()
         W, H = self._width, self._height
+        HB = self._hbits
         fill = Const(self._fill, 1)
+        hfill = Const(self._hfill, HB)
         i, o = self.i_stream, self.o_stream
 
         # Line buffer: lb[c] = (h(r-1, c), h(r-2, c), h(r-3, c)) in bits 0, 1, 2 for the row r of
@@ -120,7 +136,8 @@ class _Morph4x4(_MaskStage):
         # a column's read-modify-write (read h rows r-1..r-3, write r..r-2) needs; the flush
         # column is never the column written (the flush stays ahead of the next frame's row-0
         # writes), and no_rw_check spares synthesis any collision logic (see hdl/bank.py).
-        m.submodules.lb = lb = Memory(shape=3, depth=W, init=[], attrs={"no_rw_check": 1})
+        m.submodules.lb = lb = Memory(shape=3 * HB, depth=W, init=[],
+                                      attrs={"no_rw_check": 1})
         wr = lb.write_port()
         rd = lb.read_port(domain="comb")
         # Rows wider than REGISTERED_FROM columns (the LUT RAM then spans more than 16
@@ -136,7 +153,8 @@ class _Morph4x4(_MaskStage):
         registered = W > self.REGISTERED_FROM
         # ``w``: what the stage writes this clock (the port itself, or its register)
         if registered:
-            w = Signal(data.StructLayout({"addr": range(W), "data": 3, "en": 1}), name="wq")
+            w = Signal(data.StructLayout({"addr": range(W), "data": 3 * HB, "en": 1}),
+                       name="wq")
             m.d.sync += [wr.addr.eq(w.addr), wr.data.eq(w.data), wr.en.eq(w.en)]
         else:
             w = wr
@@ -177,8 +195,8 @@ class _Morph4x4(_MaskStage):
         in_last = r_last & c_last
         # An input's own h emission: none for (0, 0); h(r-1, W-1) for column 0; else h(r, c-1).
         in_emits = ~in_first
-        in_h = Mux(c_in == 0, self._op(sr[0], sr[1], sr[2], fill),
-                   self._op(sr[0], sr[1], sr[2], i.payload))
+        in_h = Mux(c_in == 0, self._hop(sr[0], sr[1], sr[2], fill),
+                   self._hop(sr[0], sr[1], sr[2], i.payload))
         # Guard: while the flush runs only row-0 h samples (no vertical output) may be made.
         # With width, height >= 2 the flush (width clocks) always ends before row 1 needs it,
         # so this never stalls; it keeps the one-output-a-clock invariant explicit.
@@ -191,10 +209,10 @@ class _Morph4x4(_MaskStage):
         # eof_h pending: its h is emitted this active cycle, and any input taken now is (0, 0)
         # of the next frame, which emits no h of its own.
         h_emit = Signal()
-        h_val = Signal()
+        h_val = Signal(HB)
         m.d.comb += [
             h_emit.eq(out_ok & (eof_h | take & in_emits)),
-            h_val.eq(Mux(eof_h, self._op(sr[0], sr[1], sr[2], fill), in_h)),
+            h_val.eq(Mux(eof_h, self._hop(sr[0], sr[1], sr[2], fill), in_h)),
         ]
 
         with m.If(take):
@@ -214,7 +232,7 @@ class _Morph4x4(_MaskStage):
         m.d.sync += eof_h.eq(eof_next)
 
         # --- vertical stage -------------------------------------------------------------
-        b0, b1, b2 = rd.data[0], rd.data[1], rd.data[2]
+        b0, b1, b2 = rd.data[0:HB], rd.data[HB:2 * HB], rd.data[2 * HB:3 * HB]
         hc_next = Signal.like(hc)
         hr_next = Signal.like(hr)
         fl_next = Signal()
@@ -229,19 +247,19 @@ class _Morph4x4(_MaskStage):
                 m.d.comb += hr_next.eq(Mux(hr == H - 1, 0, hr + 1))
             m.d.comb += [w.addr.eq(hc), w.en.eq(1)]
             with m.If(hr0):
-                m.d.comb += w.data.eq(Cat(h_val, fill, fill))
+                m.d.comb += w.data.eq(Cat(h_val, hfill, hfill))
             with m.Else():
                 m.d.comb += [
                     w.data.eq(Cat(h_val, b0, b1)),
                     v_emit.eq(1),
-                    v_val.eq(self._op(b0, b1, b2, h_val)),
+                    v_val.eq(self._vop(b0, b1, b2, h_val)),
                 ]
             with m.If(eof_h):
                 m.d.comb += [fl_next.eq(1), fc_next.eq(0)]
         with m.If(out_ok & fl):
             m.d.comb += [
                 v_emit.eq(1),
-                v_val.eq(self._op(b0, b1, b2, fill)),
+                v_val.eq(self._vop(b0, b1, b2, hfill)),
             ]
             m.d.comb += fc_next.eq(fc_p1)
             with m.If(fc_last):
@@ -385,9 +403,44 @@ class Dilate4x4(_Morph4x4):
         return acc
 
 
+class RankErode4x4(_Morph4x4):
+    """"k of 16" 4x4 erosion: output ``(r, c)`` is set iff at least ``k`` of input rows
+    ``r-2 .. r+1``, columns ``c-2 .. c+1`` are set, outside the frame counting as clear. Golden
+    twin: :func:`evcollide.golden.morphology.rank_erode4x4` (``k`` < 16; ``k = 16`` is
+    :class:`Erode4x4`, whose border counts as set, as OpenCV's).
+
+    Parameters: ``width``, ``height`` (ints >= 2), ``k`` (1..15, fixed at elaboration). Same
+    interface and timing as :class:`Erode4x4`: the same separable structure, with ``h`` the
+    count of the row's four bits (3 bits, 0..4) instead of their AND, so the line buffer holds
+    9 bits a column, and the output the sum of the column's four counts compared with ``k``.
+    """
+
+    _fill = 0
+    _hbits = 3
+
+    def __init__(self, width: int, height: int, k: int):
+        self._k = check_int(self, "k", k, 1, 15)
+        super().__init__(width, height)
+
+    @property
+    def k(self) -> int:
+        return self._k
+
+    @property
+    def _hfill(self):
+        return 0
+
+    def _hop(self, *bits):
+        return sum((Value.cast(b).as_unsigned() for b in bits), Const(0, 3))
+
+    def _vop(self, *hs):
+        return sum((Value.cast(h).as_unsigned() for h in hs), Const(0, 5)) >= self._k
+
+
 class MorphologyChain(wiring.Component):
     """The stages of ``config.mask_stages`` in order: Support3x3 when ``config.support`` > 0,
-    then the 4x4 stages of ``config.morphology`` (``open``: Erode4x4, Dilate4x4;
+    then the 4x4 stages of ``config.morphology`` (the opening's erosion a RankErode4x4 when
+    ``config.erode_rank`` < 16; ``open``: Erode4x4, Dilate4x4;
     ``close_open``: Dilate4x4, Erode4x4, Erode4x4, Dilate4x4; ``none``: none; no stage at all:
     a wire), chosen at elaboration time (golden twin: the ``GoldenPipeline.morphology``
     stages).
@@ -417,9 +470,11 @@ class MorphologyChain(wiring.Component):
         m = Module()
         cfg = self._config
         src = wiring.flipped(self.i_stream)
-        for n, kind in enumerate(self._stages):
+        for n, (kind, rank) in enumerate(zip(self._stages, cfg.stage_ranks)):
             if kind == "support":
                 block = Support3x3(cfg.acc_width, cfg.acc_height, cfg.support)
+            elif kind == "erode" and rank < 16:
+                block = RankErode4x4(cfg.acc_width, cfg.acc_height, rank)
             else:
                 block = (Erode4x4 if kind == "erode" else Dilate4x4)(cfg.acc_width,
                                                                       cfg.acc_height)

@@ -52,6 +52,7 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from evcollide.golden.morphology import rank_erode4x4
 from evcollide.golden.params import AlgorithmParams
 from evcollide.golden.types import EVENT_DTYPE
 from evcollide.host.windows import Window
@@ -119,34 +120,13 @@ def iter_adaptive_windows(fine: Iterable[Window], rule: AdaptiveWindow) -> Itera
 # ----------------------------------------------------------------------------- ego-motion modes
 
 
-def rank_erode4x4(m: np.ndarray, k: int) -> np.ndarray:
-    """"k of 16" erosion: output pixel ``(r, c)`` is set iff at least ``k`` of the 16 pixels of
-    its 4x4 window (rows ``r-2 .. r+1``, columns ``c-2 .. c+1``, OpenCV's anchor) are set;
-    outside the image counts as set, as in OpenCV's erosion. ``k = 16`` is exactly
-    :func:`evcollide.golden.morphology.erode4x4`; ``k`` in 1..16. ``m``: 2-D bool; returns a
-    new bool array of its shape."""
-    if isinstance(k, bool) or int(k) != k or not 1 <= int(k) <= 16:
-        raise ValueError(f"k must be an integer in 1..16, not {k!r}")
-    m = np.asarray(m, dtype=bool)
-    if m.ndim != 2:
-        raise ValueError(f"mask must be 2-D, not shape {m.shape}")
-    h, w = m.shape
-    a = np.pad(m.astype(np.int32), ((2, 1), (2, 1)), constant_values=1)
-    c = np.zeros((h + 4, w + 4), dtype=np.int32)
-    c[1:, 1:] = a.cumsum(0).cumsum(1)
-    total = c[4:, 4:] - c[:-4, 4:] - c[4:, :-4] + c[:-4, :-4]
-    return total >= int(k)
-
-
 def rank_open4x4(m: np.ndarray, k: int, close_first: bool = False) -> np.ndarray:
-    """The opening with the rank-``k`` erosion: ``dilate4x4(rank_erode4x4(m, k))``, after the
-    4x4 closing when ``close_first`` (``close_open``). ``k = 16`` equals ``open4x4`` /
+    """The opening with the rank-``k`` erosion (:func:`evcollide.golden.morphology.rank_erode4x4`),
+    after the 4x4 closing when ``close_first`` (``close_open``). ``k = 16`` equals ``open4x4`` /
     ``close_open``."""
-    from evcollide.golden.morphology import close4x4, dilate4x4
-    m = np.asarray(m, dtype=bool)
-    if close_first:
-        m = close4x4(m)
-    return dilate4x4(rank_erode4x4(m, k))
+    from evcollide.golden.morphology import apply_morphology
+    return apply_morphology(np.asarray(m, dtype=bool), "close_open" if close_first else "open",
+                            k)
 
 
 @dataclass(frozen=True)

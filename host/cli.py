@@ -101,6 +101,10 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g.add_argument("--score", default=None, help=f"one of {', '.join(SCORES)}")
     g.add_argument("--count-min", type=int, default=None)
     g.add_argument("--morphology", default=None, help=f"one of {', '.join(MORPHOLOGIES)}")
+    g.add_argument("--erode-rank", type=int, default=None, metavar="K",
+                   help="the opening's 4x4 erosion keeps a pixel when K of its 16 are set (16: "
+                        "the AND of 16, as published; below 16 outside the frame counts as "
+                        "clear)")
     g.add_argument("--support", type=int, default=None, metavar="K",
                    help="support filter before the morphology: keep a mask pixel only when K "
                         "of its 4 neighbours before it in raster order (W, NW, N, NE) are set "
@@ -180,10 +184,14 @@ def _params(args):
         raise InputError.option("--binning", f"must be 1, 2, 4 or 8, not {args.binning}")
     if args.count_min is not None and args.count_min < 1:
         raise InputError.option("--count-min", f"must be >= 1, not {args.count_min}")
+    rank = getattr(args, "erode_rank", None)
+    if rank is not None and not 1 <= rank <= 16:
+        raise InputError.option("--erode-rank", f"must be in 1..16, not {rank}")
     support = support_option(args)
     params = profile(args.profile, window_us=window_us, threshold=threshold,
                      adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
-                     morphology=args.morphology, binning=args.binning, support=support)
+                     morphology=args.morphology, binning=args.binning, support=support,
+                     erode_rank=rank)
     for option, field, ok, what, kind in (
             ("--flicker-lock", "flicker_lock", lambda v: 0.0 < v <= 1.0,
              "a number in (0, 1] or none", float),

@@ -569,33 +569,6 @@ def test_truth_frame_follows_the_warp():
     assert [truth_frame(w) for w in ("pinhole", "seed", "none")] == ["warped", "warped", "image"]
 
 
-def test_rank_erosion_is_the_4x4_erosion_at_16_and_keeps_thin_bands_below():
-    import cv2
-    from evcollide.golden.morphology import close4x4, open4x4
-    from evcollide.host.adaptive import rank_erode4x4, rank_open4x4
-    rng = np.random.default_rng(5)
-    m = rng.random((40, 50)) < 0.7
-    ref = cv2.erode(m.astype(np.uint8), np.ones((4, 4), np.uint8)).astype(bool)
-    assert np.array_equal(rank_erode4x4(m, 16), ref), "k = 16 differs from OpenCV's erosion"
-    assert np.array_equal(rank_open4x4(m, 16), open4x4(m)), "k = 16 open differs"
-    assert np.array_equal(rank_open4x4(m, 16, close_first=True), open4x4(close4x4(m)))
-    # a 3 px band: the 4x4 erosion removes it, 12 of 16 keeps it
-    band = np.zeros((20, 30), dtype=bool)
-    band[8:11, 5:25] = True
-    assert not open4x4(band).any(), "the 4x4 opening should remove a 3 px band"
-    kept = rank_open4x4(band, 12)
-    assert kept[8:11, 8:22].all(), f"rank 12 lost the band: {np.argwhere(~kept[8:11, 8:22])}"
-    # scattered pixels at 25 % density do not survive rank 12
-    sparse = rng.random((60, 60)) < 0.25
-    assert rank_open4x4(sparse, 12)[4:-4, 4:-4].sum() == 0, "rank 12 kept scattered pixels"
-    # hand count at one pixel: window rows 0..3, cols 0..3 of a corner-padded mask
-    one = np.zeros((6, 6), dtype=bool)
-    one[0:4, 0:3] = True                      # 12 set in the window of (2, 2)
-    assert rank_erode4x4(one, 12)[2, 2] and not rank_erode4x4(one, 13)[2, 2]
-    with pytest.raises(ValueError):
-        rank_erode4x4(one, 0)
-
-
 def test_mode_windows_follow_the_rate_before_each_window():
     from evcollide.golden.params import profile
     from evcollide.host.adaptive import MotionModes, iter_mode_windows

@@ -1,4 +1,5 @@
-"""Erode4x4 / Dilate4x4 against their golden twins, bit-exact, several frames back to back.
+"""Erode4x4 / RankErode4x4 / Dilate4x4 against their golden twins, bit-exact, several frames
+back to back.
 
 Every test runs both forms of the line buffer: combinational (rows up to
 ``REGISTERED_FROM`` columns) and registered read address and write (wider rows: the board's
@@ -7,11 +8,18 @@ form, every width), by setting the threshold above and below the test widths."""
 import numpy as np
 import pytest
 
-from evcollide.golden.morphology import dilate4x4, erode4x4
-from evcollide.hdl.morphology import Dilate4x4, Erode4x4, _Morph4x4
+from evcollide.golden.morphology import dilate4x4, erode4x4, rank_erode4x4
+from evcollide.hdl.morphology import Dilate4x4, Erode4x4, RankErode4x4, _Morph4x4
 from evcollide.hdl.testbench import Pacing, run_simulation, stream_collect, stream_send
 
-BLOCKS = {"erode": (Erode4x4, erode4x4), "dilate": (Dilate4x4, dilate4x4)}
+
+def _rank(k):
+    return (lambda w, h: RankErode4x4(w, h, k)), (lambda m: rank_erode4x4(m, k))
+
+
+BLOCKS = {"erode": (Erode4x4, erode4x4), "dilate": (Dilate4x4, dilate4x4),
+          "rank12": _rank(12), "rank1": _rank(1), "rank15": _rank(15), "rank5": _rank(5)}
+KINDS = ["erode", "dilate", "rank12"]
 
 
 @pytest.fixture(params=["combinational", "registered"], autouse=True)
@@ -55,7 +63,7 @@ def check_equal(kind, frames, outs):
                                  f"golden {int(exp[r, c])}; {int((exp != o).sum())} differ")
 
 
-@pytest.mark.parametrize("kind", ["erode", "dilate"])
+@pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("width,height", [(2, 2), (3, 2), (2, 5), (5, 4), (16, 12)])
 def test_random_frames_full_rate(kind, width, height):
     rng = np.random.default_rng(width * 100 + height)
@@ -64,7 +72,7 @@ def test_random_frames_full_rate(kind, width, height):
     check_equal(kind, frames, outs)
 
 
-@pytest.mark.parametrize("kind", ["erode", "dilate"])
+@pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_idles_and_backpressure(kind, seed):
     width, height = 7, 6
@@ -75,7 +83,7 @@ def test_idles_and_backpressure(kind, seed):
     check_equal(kind, frames, outs)
 
 
-@pytest.mark.parametrize("kind", ["erode", "dilate"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_sink_paused_for_whole_rows(kind):
     width, height = 8, 6
     rng = np.random.default_rng(7)
@@ -84,7 +92,7 @@ def test_sink_paused_for_whole_rows(kind):
     check_equal(kind, frames, outs)
 
 
-@pytest.mark.parametrize("kind", ["erode", "dilate"])
+@pytest.mark.parametrize("kind", ["erode", "dilate", "rank12", "rank1", "rank15", "rank5"])
 def test_exhaustive_3x3_frames(kind):
     # Every 3x3 binary frame (512 of them), back to back: all border cases of the kernel.
     codes = np.arange(512)
@@ -93,7 +101,7 @@ def test_exhaustive_3x3_frames(kind):
     check_equal(kind, frames, outs)
 
 
-@pytest.mark.parametrize("kind", ["erode", "dilate"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_throughput_and_latency(kind):
     width, height = 16, 12
     rng = np.random.default_rng(5)
@@ -109,7 +117,7 @@ def test_throughput_and_latency(kind):
     assert cyc[-1] - cyc[0] == 3 * n - 1
 
 
-@pytest.mark.parametrize("kind", ["erode", "dilate"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_last_rows_flushed_without_next_frame(kind):
     width, height = 6, 4
     rng = np.random.default_rng(11)
@@ -127,3 +135,23 @@ def test_rejects_small_frames(bad):
         Erode4x4(bad, 4)
     with pytest.raises(TypeError, match=r"Dilate4x4 height must be an int, not 2.0"):
         Dilate4x4(4, 2.0)
+
+
+def test_rank_erosion_rejects_ranks_outside_1_to_15():
+    with pytest.raises(ValueError, match=r"RankErode4x4 k must be <= 15, not 16"):
+        RankErode4x4(4, 4, 16)
+    with pytest.raises(ValueError, match=r"RankErode4x4 k must be >= 1, not 0"):
+        RankErode4x4(4, 4, 0)
+
+
+def test_rank_erosion_on_a_sparse_band():
+    # a 4 px band with holes (one pixel in five clear): rank 12 keeps its middle, the AND of 16
+    # keeps nothing; the golden twin is the same function the model runs
+    width, height = 24, 12
+    band = np.zeros((height, width), dtype=bool)
+    band[4:8, 2:22] = True
+    band[5, 4::5] = False
+    band[6, 6::5] = False
+    outs, _, _ = run_frames("rank12", [band], width, height)
+    check_equal("rank12", [band], outs)
+    assert outs[0][5:7, 6:20].any() and not erode4x4(band).any()

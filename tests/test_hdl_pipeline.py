@@ -65,6 +65,9 @@ CASES = {
     # the default profile's chain with the support filter first
     "time-support1-close_open": dict(score="time", morphology="close_open", support=1),
     "count-support3-none": dict(score="count", morphology="none", support=3),
+    "time-support1-open-rank12": dict(score="time", morphology="open", support=1,
+                                      erode_rank=12),
+    "count-close_open-rank9": dict(score="count", morphology="close_open", erode_rank=9),
 }
 
 

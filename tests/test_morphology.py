@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from evcollide.golden.morphology import (apply_morphology, close4x4, dilate4x4, erode4x4,
-                                         open4x4)
+                                         open4x4, rank_erode4x4)
 from evcollide.golden.params import MORPHOLOGIES
 
 KERNEL = np.ones((4, 4), np.uint8)
@@ -117,3 +117,62 @@ def test_input_untouched_and_validated():
         open4x4(np.zeros((2, 3, 4), bool))
     with pytest.raises(ValueError, match="morphology must be one of"):
         apply_morphology(m, "opening")
+
+
+def _cv_rank(m: np.ndarray, k: int) -> np.ndarray:
+    """The oracle of the rank erosion: the 4x4 window's count by ``cv2.filter2D`` (anchor
+    (2, 2), outside the image 0), compared with k."""
+    count = cv2.filter2D(m.astype(np.float32), -1, KERNEL.astype(np.float32), anchor=(2, 2),
+                         borderType=cv2.BORDER_CONSTANT)
+    return np.rint(count) >= k
+
+
+@pytest.mark.parametrize("shape", [(180, 240), (3, 5), (4, 4), (1, 9), (2, 2), (7, 1)])
+@pytest.mark.parametrize("k", [1, 5, 11, 12, 15])
+def test_rank_erosion_equals_the_window_count(shape, k):
+    rng = np.random.default_rng(k * 1000 + shape[0])
+    for d in (0.05, 0.5, 0.8, 0.95, 1.0):
+        m = rng.random(shape) < d
+        _assert_same(rank_erode4x4(m, k), _cv_rank(m, k), f"rank {k} {shape} density {d}")
+
+
+def test_rank_erosion_at_16_is_the_erosion_and_keeps_sparse_bands_below():
+    rng = np.random.default_rng(5)
+    m = rng.random((40, 50)) < 0.7
+    assert np.array_equal(rank_erode4x4(m, 16), _cv("erode", m)), "k = 16 is not cv2.erode"
+    assert np.array_equal(apply_morphology(m, "open", 16), _cv("open", m))
+    assert np.array_equal(apply_morphology(m, "close_open", 16), _cv("close_open", m))
+    # the closing's erosion stays the full one: close_open at rank k is rank-open of the closing
+    assert np.array_equal(apply_morphology(m, "close_open", 12),
+                          dilate4x4(rank_erode4x4(close4x4(m), 12)))
+    # a 3 px band: the 4x4 opening removes it, 12 of 16 keeps it
+    band = np.zeros((20, 30), dtype=bool)
+    band[8:11, 5:25] = True
+    assert not open4x4(band).any(), "the 4x4 opening should remove a 3 px band"
+    kept = apply_morphology(band, "open", 12)
+    assert kept[8:11, 8:22].all(), f"rank 12 lost the band: {np.argwhere(~kept[8:11, 8:22])}"
+    # scattered pixels at 25 % density do not survive rank 12
+    sparse = rng.random((60, 60)) < 0.25
+    assert not apply_morphology(sparse, "open", 12).any(), "rank 12 kept scattered pixels"
+    # hand count at one pixel: rows 0..3, columns 0..3 hold 12 set pixels
+    one = np.zeros((6, 6), dtype=bool)
+    one[0:4, 0:3] = True
+    assert rank_erode4x4(one, 12)[2, 2] and not rank_erode4x4(one, 13)[2, 2]
+
+
+def test_rank_erosion_border_counts_as_clear():
+    # OpenCV's border (outside set) would pass the top-left pixel with nothing set (12 of its
+    # 16 lie outside) and make a detection of the corner; below 16 the border is clear
+    empty = np.zeros((10, 12), dtype=bool)
+    assert not rank_erode4x4(empty, 12).any()
+    full = np.ones((10, 12), dtype=bool)
+    got = rank_erode4x4(full, 12)
+    assert not got[0, :].any() and not got[:, 0].any(), "a border pixel lacks 12 inside"
+    assert got[2:-1, 2:-1].all() and got[1, 2] and got[2, 1]    # 12 of 16 inside
+    assert rank_erode4x4(full, 8)[0, 2] and not rank_erode4x4(full, 8)[0, 1]  # 8 / 6 inside
+
+
+@pytest.mark.parametrize("k", [0, 17, True, 2.5])
+def test_rank_erosion_rejects_bad_ranks(k):
+    with pytest.raises(ValueError, match=r"erosion rank must be an integer in 1\.\.16"):
+        rank_erode4x4(np.zeros((4, 4), dtype=bool), k)
