@@ -265,8 +265,10 @@ class WarpFormat:
 @dataclass(frozen=True)
 class WindowCoeffs:
     """What the host loads into the hardware for one window: the six raw warp coefficients
-    (signed integers in their :class:`CoeffFormat`) and ``thr_fx``, the window's threshold
-    (signed ``T + F + 2`` bits, units of ``2**-F`` tau steps). :meth:`PipelineConfig.check_coeffs`
+    (signed integers in their :class:`CoeffFormat`), ``thr_fx``, the window's threshold
+    (signed ``T + F + 2`` bits, units of ``2**-F`` tau steps), and ``window_us``, the window's
+    length (0: the configuration's ``window_us``; another length only on a configuration with
+    per-window lengths, ``window_min_us < window_us``). :meth:`PipelineConfig.check_coeffs`
     validates them."""
 
     a: int = 0
@@ -276,6 +278,7 @@ class WindowCoeffs:
     p: int = 0
     q: int = 0
     thr_fx: int = 0
+    window_us: int = 0
 
     def __post_init__(self):
         for f in fields(self):
@@ -301,7 +304,12 @@ class PipelineConfig:
     ``status_bits`` (width of the status counters, which saturate); ``name`` (preset name);
     ``warp_origin_us`` (the warp's reference time, as an offset from the window start in
     ``[0, W - 1]``: 0 warps to the window start as published, ``W // 2`` to its centre; the
-    WarpUnit's time is then the signed ``dt - warp_origin_us``, see :attr:`warp_dt_range`).
+    WarpUnit's time is then the signed ``dt - warp_origin_us``, see :attr:`warp_dt_range`);
+    ``window_min_us`` (None: ``window_us``, every window ``W`` long; ``replace(window_us=...)``
+    of a fixed-window configuration keeps it fixed; below it the host gives
+    each window its length in ``[window_min_us, window_us]`` with its coefficients
+    (``WindowCoeffs.window_us``), and tau's multiplier follows it: :meth:`time_mult_of`. The
+    widths (dt, the warp formats, tau's shift) are those of the longest window.)
     """
 
     width: int
@@ -323,6 +331,7 @@ class PipelineConfig:
     status_bits: int = 32
     name: str = "custom"
     warp_origin_us: int = 0
+    window_min_us: int | None = None
 
     def __post_init__(self):
         _set = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -355,11 +364,19 @@ class PipelineConfig:
             # 2**SHIFT >= 2**bitlen(W) > W keeps |dt*M/2**SHIFT - dt*2**T/W| < 1/2.
             _set("time_shift", max((W * W).bit_length() - T, W.bit_length()))
         _set("time_shift", _check_int("time_shift", self.time_shift, 0, 40))
-        _set("warp_origin_us", _check_int("warp_origin_us", self.warp_origin_us, 0, W - 1))
+        if self.window_min_us is None:
+            _set("window_min_us", W)
+        _set("window_min_us", _check_int("window_min_us", self.window_min_us, 1, W))
+        _set("warp_origin_us", _check_int("warp_origin_us", self.warp_origin_us, 0,
+                                          self.window_min_us - 1))
         mult = self.time_mult
         if mult < 1 or ((W - 1) * mult) >> self.time_shift >= (1 << T):
             raise ValueError(f"time_shift must make tau = (dt * M) >> SHIFT < 2**{T} for "
                              f"dt < {W} (2**(SHIFT+T+1) > W*(W-1)), not {self.time_shift!r}")
+        if self.variable_windows and (1 << (self.time_shift + T + 1)) <= W * (W - 1):
+            # The bound of golden.model.WindowClock for every length up to W at once.
+            raise ValueError(f"time_shift must make 2**(SHIFT+T+1) > W*(W-1) for per-window "
+                             f"lengths up to {W} us, not {self.time_shift!r}")
         if self.warp is None:
             span = _warp_span(W, self.warp_origin_us)
             _set("warp", WarpFormat.design(self.width, self.height, span,
@@ -484,6 +501,9 @@ class PipelineConfig:
         ``warp`` is given, and the principal point is re-centred unless given."""
         if ("window_us" in changes or "time_bits" in changes) and "time_shift" not in changes:
             changes["time_shift"] = None
+        if "window_us" in changes and "window_min_us" not in changes \
+                and not self.variable_windows:
+            changes["window_min_us"] = None   # fixed windows stay fixed at the new length
         geo = {"window_us", "width", "height"} & set(changes)
         if geo and "warp" not in changes:
             w = int(changes.get("width", self.width))
@@ -514,8 +534,27 @@ class PipelineConfig:
     @property
     def time_mult(self) -> int:
         """``M = round(2**(time_shift + T) / W)`` (half up): tau's constant multiplier."""
-        return ((1 << (self.time_shift + self.time_bits + 1)) + self.window_us) // (
-            2 * self.window_us)
+        return self.time_mult_of(self.window_us)
+
+    def time_mult_of(self, window_us: int) -> int:
+        """tau's multiplier for a window ``window_us`` long: ``round(2**(time_shift + T) /
+        window_us)`` (half up)."""
+        w = int(window_us)
+        return ((1 << (self.time_shift + self.time_bits + 1)) + w) // (2 * w)
+
+    @property
+    def variable_windows(self) -> bool:
+        """Each window's length comes with its coefficients (``window_min_us < window_us``)."""
+        return self.window_min_us < self.window_us
+
+    @property
+    def mult_bits(self) -> int:
+        """Width of tau's multiplier: that of the shortest window's, the largest."""
+        return max(1, self.time_mult_of(self.window_min_us).bit_length())
+
+    def window_of(self, coeffs: WindowCoeffs) -> int:
+        """The length of the window ``coeffs`` belong to (``coeffs.window_us`` or ``W``)."""
+        return int(coeffs.window_us) or int(self.window_us)
 
     @property
     def dt_bits(self) -> int:
@@ -650,6 +689,12 @@ class PipelineConfig:
         if not self.thr_min <= coeffs.thr_fx <= self.thr_max:
             raise ValueError(f"thr_fx must be in [{self.thr_min}, {self.thr_max}], "
                              f"not {coeffs.thr_fx!r}")
+        w = coeffs.window_us
+        if w and not self.window_min_us <= w <= self.window_us:
+            what = (f"in [{self.window_min_us}, {self.window_us}]" if self.variable_windows
+                    else f"0 or {self.window_us} (this configuration's windows are all one "
+                         f"length)")
+            raise ValueError(f"window_us must be {what}, not {w!r}")
         return coeffs
 
     # ---- warp bounds ------------------------------------------------------------------------

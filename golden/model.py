@@ -94,20 +94,24 @@ class WindowClock:
     def window_start(self, k: int, t_origin_us: int) -> int:
         return int(t_origin_us) + int(k) * self.window_us
 
-    def dt(self, t, t_start_us: int) -> np.ndarray:
-        """``t - t_start`` (int64), ValueError naming the first event outside ``[0, W)``."""
+    def dt(self, t, t_start_us: int, window_us: int | None = None) -> np.ndarray:
+        """``t - t_start`` (int64), ValueError naming the first event outside ``[0, W)``
+        (``window_us``: this window's length, default the configuration's)."""
+        w = self.window_us if window_us is None else int(window_us)
         t = np.asarray(t, dtype=np.int64)
         dt = t - np.int64(t_start_us)
-        if dt.size and (int(dt.min()) < 0 or int(dt.max()) >= self.window_us):
-            bad = (dt < 0) | (dt >= self.window_us)
+        if dt.size and (int(dt.min()) < 0 or int(dt.max()) >= w):
+            bad = (dt < 0) | (dt >= w)
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(f"events[{i}].t = {int(t[i])} us must lie in the window "
-                             f"[{int(t_start_us)}, {int(t_start_us) + self.window_us}) us")
+                             f"[{int(t_start_us)}, {int(t_start_us) + w}) us")
         return dt
 
-    def tau(self, dt) -> np.ndarray:
-        """``(dt * M) >> SHIFT`` (int64), ``dt`` in ``[0, W)``."""
-        return (np.asarray(dt, dtype=np.int64) * self.time_mult) >> self.time_shift
+    def tau(self, dt, window_us: int | None = None) -> np.ndarray:
+        """``(dt * M) >> SHIFT`` (int64), ``dt`` in ``[0, W)``; ``M`` that of ``window_us``
+        (default the configuration's window), :meth:`PipelineConfig.time_mult_of`."""
+        m = self.time_mult if window_us is None else self.config.time_mult_of(window_us)
+        return (np.asarray(dt, dtype=np.int64) * m) >> self.time_shift
 
     def windows(self, t, t_origin_us: int | None = None):
         """Split sorted timestamps into windows: ``(t_origin, bounds)`` where ``bounds`` is an
@@ -793,13 +797,15 @@ class GoldenPipeline:
             for s, k in zip(config.mask_stages, config.stage_ranks))
         self.mask_output = MaskOutput(config)
 
-    def check_events(self, events: np.ndarray, t_start_us: int) -> np.ndarray:
-        """Validate one window's events; returns their dt (int64)."""
+    def check_events(self, events: np.ndarray, t_start_us: int,
+                     window_us: int | None = None) -> np.ndarray:
+        """Validate one window's events (``window_us`` long, default the configuration's
+        window); returns their dt (int64)."""
         if not isinstance(events, np.ndarray) or events.dtype != EVENT_DTYPE or events.ndim != 1:
             got = getattr(events, "dtype", type(events))
             raise ValueError(f"events must be a 1-D EVENT_DTYPE array, not {got}")
         t = events["t"]
-        dt = self.clock.dt(t, t_start_us)
+        dt = self.clock.dt(t, t_start_us, window_us)
         _check_sorted(t)
         cfg = self.config
         for name, lim in (("x", cfg.width), ("y", cfg.height)):
@@ -820,10 +826,11 @@ class GoldenPipeline:
         if k < 0:
             raise ValueError(f"window_index must be >= 0, not {window_index!r}")
         cfg.check_coeffs(coeffs)
-        dt = self.check_events(events, t_start_us)
+        w_k = cfg.window_of(coeffs)
+        dt = self.check_events(events, t_start_us, w_k)
         bank = k % 2
         wr = self.warp.warp(events["x"], events["y"], dt, coeffs, trace=trace)
-        tau = self.clock.tau(dt[wr.in_frame])
+        tau = self.clock.tau(dt[wr.in_frame], w_k)
         acc = self.accumulator.accumulate(bank, wr.addr, tau, check=False)
         n_total, s_total = self.accumulator.totals(bank)
         mean_fx, k_fx = self.mean_unit.compute(n_total, s_total, coeffs.thr_fx)
@@ -843,9 +850,26 @@ class GoldenPipeline:
             t_origin_us: int | None = None) -> Iterator[GoldenWindow]:
         """Every window of a sorted event stream, empty ones included, from window 0 (at
         ``t_origin``, default the first event) to the last event's. ``coeffs`` is one
-        WindowCoeffs for all windows or a callable ``(k, t_start_us) -> WindowCoeffs``."""
-        t0, bounds = self.clock.windows(events["t"], t_origin_us)
-        for k in range(bounds.shape[0] - 1):
-            t_start = self.clock.window_start(k, t0)
+        WindowCoeffs for all windows or a callable ``(k, t_start_us) -> WindowCoeffs``; each
+        window is as long as its coefficients say (:meth:`PipelineConfig.window_of`)."""
+        if not self.config.variable_windows:
+            t0, bounds = self.clock.windows(events["t"], t_origin_us)
+            for k in range(bounds.shape[0] - 1):
+                t_start = self.clock.window_start(k, t0)
+                c = coeffs(k, t_start) if callable(coeffs) else coeffs
+                yield self.process_window(events[bounds[k]:bounds[k + 1]], k, t_start, c)
+            return
+        t = np.asarray(events["t"], dtype=np.int64)
+        _check_sorted(t)
+        if t.size == 0:
+            return
+        t_start = int(t[0]) if t_origin_us is None else int(t_origin_us)
+        if int(t[0]) < t_start:
+            raise ValueError(f"t[0] = {int(t[0])} us must be >= t_origin {t_start} us")
+        lo, k = 0, 0
+        while lo < t.size:
             c = coeffs(k, t_start) if callable(coeffs) else coeffs
-            yield self.process_window(events[bounds[k]:bounds[k + 1]], k, t_start, c)
+            end = t_start + self.config.window_of(c)
+            hi = int(np.searchsorted(t, end, side="left"))
+            yield self.process_window(events[lo:hi], k, t_start, c)
+            lo, t_start, k = hi, end, k + 1

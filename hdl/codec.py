@@ -73,8 +73,11 @@ def coeff_word(config: PipelineConfig, coeffs: WindowCoeffs, t_bits: int = 32) -
     """``coeffs`` payload of one window's set (validated against the formats first)."""
     config.check_coeffs(coeffs)
     lay = layouts(config, t_bits)
-    return _pack(lay.coeffs, {**{n: getattr(coeffs, n) for n in COEFF_NAMES},
-                              "thr_fx": coeffs.thr_fx})
+    fields = {**{n: getattr(coeffs, n) for n in COEFF_NAMES}, "thr_fx": coeffs.thr_fx}
+    if config.variable_windows:
+        w = config.window_of(coeffs)
+        fields["len"] = (w | config.time_mult_of(w) << lay.window_len["time_mult"].offset)
+    return _pack(lay.coeffs, fields)
 
 
 @dataclass

@@ -100,16 +100,21 @@ def registered_product(m, name: str, a, b, shape, primitive: str = "fabric"):
 
 def product_of_register(m, name: str, a_reg, a_next, a_enable, b, shape,
                         primitive: str = "fabric"):
-    """``a_reg * b`` (``b`` a constant) as a combinational signal of ``shape``, where the
-    caller's register ``a_reg`` is loaded with ``a_next`` exactly where ``a_enable`` is high.
-    With ``primitive="mult18x18d"`` the DSP's own input register holds a copy of ``a_reg``
-    (loaded with the same value and enable), so the multiplier follows a register inside the
-    DSP, not a route from the fabric; ``"fabric"`` multiplies ``a_reg`` itself."""
-    if not isinstance(b, Const):
-        raise TypeError(f"{name}: the second operand must be a Const, not {b!r}")
+    """``a_reg * b`` as a combinational signal of ``shape``, where the caller's register
+    ``a_reg`` is loaded with ``a_next`` exactly where ``a_enable`` is high. ``b`` is a
+    constant, or a signal sampled with ``a_next`` (where ``a_enable`` is high: the product is
+    of the two values loaded together). With ``primitive="mult18x18d"`` the DSP's own input
+    registers hold a copy of ``a_reg`` and ``b`` (loaded with the same enable), so the
+    multiplier follows a register inside the DSP, not a route from the fabric; ``"fabric"``
+    multiplies ``a_reg`` itself (and a register of ``b``)."""
     r = Signal(shape, name=name)
     if primitive == "mult18x18d":
         m.d.comb += r.eq(_dsp_product(m, name, a_next, b, a_enable=a_enable))
-    else:
+    elif isinstance(b, Const):
         m.d.comb += r.eq(a_reg * b)
+    else:
+        b_reg = Signal(b.shape(), name=f"{name}_b_reg")
+        with m.If(a_enable):
+            m.d.sync += b_reg.eq(b)
+        m.d.comb += r.eq(a_reg * b_reg)
     return r

@@ -18,7 +18,9 @@ Streams (producer -> consumer):
 * ``window_info`` (Accumulator -> MeanUnit -> Scanner -> MaskOutput): one record per window
   (its status counters, totals ``n``/``s``, ``bank``, ``empty``, and ``mean_fx``/``k_fx``
   once the MeanUnit filled them in).
-* ``coeffs`` (host -> WarpUnit): one window's six raw warp coefficients and ``thr_fx``.
+* ``coeffs`` (host -> WarpUnit): one window's six raw warp coefficients and ``thr_fx``; on a
+  configuration with per-window lengths also ``len`` (``window_len``: the window's length in
+  microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock.
 * ``mask_word`` (MaskOutput -> host): :class:`MaskWordKind` ``kind`` and ``data``
   (``word_bits`` wide); a ``PIXEL`` word's data is a ``pixel`` struct (``col``, ``row``).
 """
@@ -174,9 +176,16 @@ class Layouts:
                 }),
             }),
         })
+        #: A window's length and tau's multiplier for it (configurations with per-window
+        #: lengths only): the WindowClock's part of the coefficient set.
+        self.window_len = data.StructLayout({
+            "window_us": unsigned(max(1, config.window_us.bit_length())),
+            "time_mult": unsigned(config.mult_bits),
+        })
         self.coeffs = data.StructLayout({
             **{n: signed(self.coeff_bits[n]) for n in COEFF_NAMES},
             "thr_fx": signed(self.thr_bits),
+            **({"len": self.window_len} if config.variable_windows else {}),
         })
         self.window_info = data.StructLayout({
             "window": unsigned(self.status_bits),

@@ -62,12 +62,15 @@ def simulate_pipeline(config: PipelineConfig, events: np.ndarray, coeffs, *,
     poison colliding reads (``poison_collisions``), so a pass also proves they are unused.
     Returns when the last window's ``MASK_PIXELS`` word has left.
     """
-    W = config.window_us
     t0 = int(events["t"][0]) if t_origin_us is None else int(t_origin_us)
-    n_win = int((int(events["t"][-1]) - t0) // W) + 1
-    words_in = event_words(config, events) + [tick_word(config, t0 + n_win * W)]
-    cw = [coeff_word(config, coeffs(k, t0 + k * W) if callable(coeffs) else coeffs)
-          for k in range(n_win)]
+    # Windows from t0 to the last event's, each as long as its coefficients say.
+    cw, t_end, t_last = [], t0, int(events["t"][-1])
+    while t_end <= t_last:
+        c = coeffs(len(cw), t_end) if callable(coeffs) else coeffs
+        cw.append(coeff_word(config, c))
+        t_end += config.window_of(c)
+    n_win = len(cw)
+    words_in = event_words(config, events) + [tick_word(config, t_end)]
     dut = EventPipeline(config, overflow=overflow, input_fifo_depth=input_fifo_depth,
                         lanes=lanes, poison_collisions=poison_collisions,
                         mult_primitive=mult_primitive)

@@ -28,7 +28,12 @@ Members:
   (drive them with ``config.score`` / ``config.count_min`` to match the golden model).
 - ``o_stream`` (``Layouts.mask_word``): per window a ``HEADER``, the set pixels, the status
   record (see :mod:`.mask_output`). Backpressure stalls the scan (never corrupts it).
-- ``coeff_wait``: an item is waiting for its window's coefficients.
+- ``coeff_wait``: an item is waiting for its window's coefficients (or, with per-window
+  lengths, for its window's length at the WindowClock).
+
+Per-window lengths (``config.variable_windows``): each coefficient set carries its window's
+length and tau multiplier (``Layouts.coeffs.len``), forked to the WindowClock; window k+1's
+set must be loaded for window k to close on anything but the host's closing tick at its end.
 
 Elaboration-time: the frame, binning, widths (the whole :class:`PipelineConfig`), the warp
 order and formats, the morphology sequence, the bank block structure (``lanes``), the input
@@ -157,7 +162,22 @@ class EventPipeline(wiring.Component):
                 m.d.sync += [pend_valid.eq(1), pend.eq(i.payload)]
         wiring.connect(m, in_fifo.o_stream, clock.i_stream)
         wiring.connect(m, clock.o_stream, warp.i_stream)
-        wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
+        if cfg.variable_windows:
+            # Per-window lengths: each coefficient set is forked, its ``len`` into a two-entry
+            # FIFO of the WindowClock (which needs window k+1's length at window k's close),
+            # the whole set into the WarpUnit's buffers; a set is taken when both have room.
+            m.submodules.len_fifo = len_fifo = StreamFIFO(self._lay.window_len, 2)
+            ic, lf = self.i_coeff, len_fifo.i_stream
+            m.d.comb += [
+                warp.i_coeff.payload.eq(ic.payload),
+                lf.payload.eq(ic.payload.len),
+                warp.i_coeff.valid.eq(ic.valid & lf.ready),
+                lf.valid.eq(ic.valid & warp.i_coeff.ready),
+                ic.ready.eq(lf.ready & warp.i_coeff.ready),
+            ]
+            wiring.connect(m, len_fifo.o_stream, clock.i_len)
+        else:
+            wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
         wiring.connect(m, warp.o_stream, acc.i_stream)
         wiring.connect(m, acc.o_info, mean.i_stream)
         wiring.connect(m, mean.o_stream, scanner.i_info)
@@ -170,6 +190,7 @@ class EventPipeline(wiring.Component):
         m.d.comb += [
             scanner.score.eq(self.score),
             scanner.count_min.eq(self.count_min),
-            self.coeff_wait.eq(warp.coeff_wait),
+            self.coeff_wait.eq(warp.coeff_wait | clock.len_wait if cfg.variable_windows
+                               else warp.coeff_wait),
         ]
         return m

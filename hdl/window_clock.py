@@ -17,6 +17,16 @@ Behaviour, per input item (``Layouts.event_in``):
   model rejects such input) is counted in ``events_in`` and in ``invalid`` and not emitted; the
   WarpUnit adds ``invalid`` to the window's ``out_of_frame``.
 
+Per-window lengths (``config.variable_windows``, golden ``PipelineConfig.window_of``): ``W``
+and tau's multiplier ``M`` are registers, loaded per window from ``i_len`` (the ``len`` field
+of the window's coefficient set, forked by the pipeline): window 0's with its first event,
+window k+1's at window k's ``CLOSE``. When the entry is not there yet the window is open with
+its length unknown (``len_wait`` while an item waits for it) and takes it as soon as it
+arrives; until then only a ``TICK`` at the window's start time is consumed (the host's tick
+that closed the window before), so a stream that ends with the closing tick of its last
+window needs no entry beyond it. The multiplier is sampled into the multiply's register with
+the event's ``dt`` (``.dsp.product_of_register``).
+
 Times are ``t_bits``-bit microseconds modulo ``2**t_bits``: every comparison is made on the
 difference ``t - t_start`` modulo ``2**t_bits``, so the timestamp may wrap; timestamps must be
 non-decreasing (``DESIGN.md``) and a gap between consecutive inputs must stay below
@@ -78,13 +88,17 @@ class WindowClock(wiring.Component):
         self._config = config
         self._lay = layouts(config, t_bits)
         lay = self._lay
-        super().__init__({
+        ports = {
             "i_stream": In(stream.Signature(lay.event_in)),
             "o_stream": Out(stream.Signature(lay.clock_item)),
             "i_overflow": In(1),
             "started": Out(1),
             "window": Out(lay.status_bits),
-        })
+        }
+        if config.variable_windows:
+            ports["i_len"] = In(stream.Signature(lay.window_len))
+            ports["len_wait"] = Out(1)
+        super().__init__(ports)
 
     @property
     def config(self) -> PipelineConfig:
@@ -93,8 +107,22 @@ class WindowClock(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         cfg, lay = self._config, self._lay
-        W = cfg.window_us
+        var = cfg.variable_windows
         i, o = self.i_stream, self.o_stream
+        if var:
+            # Per-window lengths: the open window's length and tau multiplier are registers,
+            # loaded from ``i_len`` (one entry per window, in order) when the window opens.
+            # ``len_ok``: the open window's length is known. After a CLOSE it is unknown until
+            # the next entry arrives; meanwhile only a TICK at the new window's start time (the
+            # host's closing tick of the window before) may be consumed.
+            il = self.i_len
+            W = Signal(lay.window_len["window_us"].shape, name="w_cur")
+            m_cur = Signal(lay.window_len["time_mult"].shape, name="m_cur")
+            len_ok = Signal()
+            len_load = Signal()       # the open window takes its length this clock
+            m.d.comb += il.ready.eq(len_load)
+        else:
+            W = cfg.window_us
 
         started = Signal()
         t_start = Signal(lay.t_bits)
@@ -140,6 +168,11 @@ class WindowClock(wiring.Component):
         m.d.comb += [i.ready.eq(~p_valid | take), load.eq(i.valid & i.ready)]
         m.d.sync += [p_late.eq(Mux(load, outside(i.payload.t), outside(p_item.t))),
                      p_fresh.eq(~window_moves)]
+        if var:
+            # ``p_at_start``: the head item's time is the open window's start (registered like
+            # ``p_late``, and stale with it when the window moves).
+            p_at_start = Signal()
+            m.d.sync += p_at_start.eq(Mux(load, i.payload.t == t_start, p_item.t == t_start))
         with m.If(take):
             m.d.sync += p_valid.eq(0)
         with m.If(load):
@@ -152,22 +185,57 @@ class WindowClock(wiring.Component):
         decide = Signal()
         late = Signal()
         bad_xy = p_bad
-        m.d.comb += [decide.eq(p_valid & p_fresh & a_ok), late.eq(p_late),
-                     take.eq(decide & ~late)]
         is_event = p_item.kind == InputKind.EVENT
+        if var:
+            # Without the open window's length only its start tick is decided; the first
+            # event needs the first length (it opens window 0 with it).
+            # (While the length is unknown the window's end register is not, so "late" is not
+            # either: the start tick is taken as inside.)
+            known = Mux(started, len_ok | (~is_event & p_at_start), il.valid | ~is_event)
+            m.d.comb += [self.len_wait.eq(p_valid & p_fresh & a_ok & ~known),
+                         late.eq(p_late & len_ok)]
+        else:
+            known = 1
+            m.d.comb += late.eq(p_late)
+        m.d.comb += [decide.eq(p_valid & p_fresh & a_ok & known),
+                     take.eq(decide & ~late)]
 
         # The event's dt, as stage A loads it, also goes to the tau multiply's own register on
         # the board (the DSP's input register: see .dsp.product_of_register), so stage B's
         # tau = (dt * M) >> SHIFT starts from a register next to the multiplier.
         dt_next = Mux(started, diff, 0)[:lay.dt_bits]
         load_event = take & is_event & ~bad_xy
-        m_const = Const(cfg.time_mult, unsigned(max(1, cfg.time_mult.bit_length())))
-        fits = max(lay.dt_bits + 1, len(m_const) + 1) <= DSP_OPERAND_BITS
+        if var:
+            # window 0's first event is multiplied by the multiplier it loads
+            m_op = Mux(~started, il.payload.time_mult, m_cur)
+        else:
+            m_op = Const(cfg.time_mult, unsigned(max(1, cfg.time_mult.bit_length())))
+        fits = max(lay.dt_bits + 1, len(m_op) + 1) <= DSP_OPERAND_BITS
         prod = product_of_register(
-            m, "tau_prod", a_item.data.event.dt, dt_next, load_event, m_const,
-            unsigned(lay.dt_bits + len(m_const)), self._mult if fits else "fabric")
+            m, "tau_prod", a_item.data.event.dt, dt_next, load_event, m_op,
+            unsigned(lay.dt_bits + len(m_op)), self._mult if fits else "fabric")
 
-        m.d.comb += window_moves.eq((decide & late) | (take & is_event & ~started))
+        if var:
+            # The window after a CLOSE, or window 0 at its first event, takes the next length
+            # when it is there; a window left without one takes it as soon as it arrives (and
+            # its late flag is then recomputed: the window moved).
+            first = take & is_event & ~started
+            close = decide & late
+            late_len = started & ~len_ok & il.valid & ~close
+            m.d.comb += len_load.eq(first | (close & il.valid) | late_len)
+            with m.If(close):
+                m.d.sync += len_ok.eq(il.valid)
+            with m.Elif(first | late_len):
+                m.d.sync += len_ok.eq(1)
+            with m.If(len_load):
+                m.d.sync += [W.eq(il.payload.window_us), m_cur.eq(il.payload.time_mult)]
+            with m.If(late_len):
+                m.d.sync += Cat(t_end, wrapped).eq(t_start + il.payload.window_us)
+            w_next = Mux(first | close, il.payload.window_us, W)
+            m.d.comb += window_moves.eq(close | first | late_len)
+        else:
+            w_next = W
+            m.d.comb += window_moves.eq((decide & late) | (take & is_event & ~started))
         ovf_inc = self.i_overflow
         with m.If(a_ok):
             m.d.sync += a_valid.eq(0)
@@ -182,7 +250,7 @@ class WindowClock(wiring.Component):
                 a_item.data.close.overflow.eq(ovf_cnt),
                 k.eq(sat_add(k, 1)),
                 t_start.eq(t_end),
-                Cat(t_end, wrapped).eq(t_end + W),
+                Cat(t_end, wrapped).eq(t_end + w_next),
                 ev_cnt.eq(0),
                 inv_cnt.eq(0),
                 ovf_cnt.eq(ovf_inc),
@@ -193,7 +261,7 @@ class WindowClock(wiring.Component):
                 m.d.sync += ev_cnt.eq(sat_add(ev_cnt, 1))
                 with m.If(~started):
                     m.d.sync += [started.eq(1), t_start.eq(t_in),
-                                 Cat(t_end, wrapped).eq(t_in + W)]
+                                 Cat(t_end, wrapped).eq(t_in + w_next)]
                 with m.If(bad_xy):
                     m.d.sync += inv_cnt.eq(sat_add(inv_cnt, 1))
                 with m.Else():

@@ -213,3 +213,21 @@ def test_frozen():
     with pytest.raises(AttributeError):
         cfg.width = 10
     assert cfg == PipelineConfig.davis240() and hash(cfg) == hash(PipelineConfig.davis240())
+
+
+def test_per_window_lengths_scale_tau_and_split_the_stream():
+    from evcollide.golden.model import GoldenPipeline, WindowClock
+    from evcollide.golden.types import make_events
+    cfg = PipelineConfig(width=16, height=12, window_us=50_000, window_min_us=20_000)
+    clock = WindowClock(cfg)
+    for w in (20_000, 33_333, 50_000):
+        tau = clock.tau(np.arange(w), w)
+        assert int(tau.max()) < 1 << cfg.time_bits <= int(tau.max()) + 2, w
+        assert cfg.time_mult_of(w).bit_length() <= cfg.mult_bits
+    # run() cuts each window at its own length
+    t = np.array([0, 19_999, 20_000, 69_999, 70_000, 89_999, 90_000])
+    ev = make_events(t, np.zeros(7, int), np.zeros(7, int), np.ones(7, int))
+    lengths = {0: 20_000, 1: 50_000, 2: 20_000, 3: 50_000}
+    got = [(w.index, w.t_start_us, int(w.status.events_in)) for w in GoldenPipeline(cfg).run(
+        ev, lambda k, t0: WindowCoeffs(window_us=lengths[k]))]
+    assert got == [(0, 0, 2), (1, 20_000, 2), (2, 70_000, 2), (3, 90_000, 1)]

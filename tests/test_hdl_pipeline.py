@@ -240,3 +240,64 @@ def test_reset_mid_window_restarts_clean():
     wins = decode_mask_words(cfg, [p.as_bits() for p in got["t"].payloads])
     res = type("R", (), {"windows": wins})
     compare(res, expected_windows(cfg, ev, WindowCoeffs()), "reset")
+
+
+# ---- per-window lengths -----------------------------------------------------------------------
+
+LENGTHS = (2000, 700, 1300, 700, 700, 2000, 1000, 1999, 700)
+
+
+def length_source(cfg, seed, lengths=LENGTHS, thr=0.1):
+    """coeff_source's sets with the window lengths of ``lengths`` in turn."""
+    from dataclasses import replace
+    base = coeff_source(cfg, seed, thr=thr)
+    return lambda k, t: replace(base(k, t), window_us=lengths[k % len(lengths)])
+
+
+VAR_CFG = dict(width=16, height=12, window_us=2000, window_min_us=700, score="time_or_count",
+               count_min=2, morphology="open", support=1, erode_rank=12)
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_per_window_lengths_match_golden(paced):
+    # Each coefficient set carries its window's length (700 to 2000 us here) and the
+    # WindowClock closes each window on it, with tau scaled by that window's multiplier; with
+    # pacing the coefficients come late and the output stalls, so the clock waits for
+    # lengths after closes (the host's end tick is taken without one).
+    cfg = PipelineConfig(**VAR_CFG)
+    assert cfg.variable_windows and cfg.mult_bits > cfg.time_mult.bit_length()
+    ev = synthetic_events(cfg, 6, 60, seed=3, blob=6)
+    ev = ev[(ev["t"] < 4000) | (ev["t"] >= 6500)]       # windows 3 and 4 (700 us) are empty
+    coeffs = length_source(cfg, 5)
+    kw = dict(src=Pacing(0.2, 4, 1), snk=Pacing(0.1, 20, 2), csrc=Pacing(0.3, 60, 3)) \
+        if paced else {}
+    res = simulate_pipeline(cfg, ev, coeffs, name=f"pipeline_lengths_{paced}", **kw)
+    exp = expected_windows(cfg, ev, coeffs)
+    compare(res, exp, "per-window lengths")
+    assert len(exp) > 8 and sum(len(e.pixels) for e in exp) > 0
+    assert any(e.status["events_in"] == 0 for e in exp), "the case must hold an empty window"
+
+
+def test_per_window_lengths_on_board_multipliers(monkeypatch):
+    # tau = dt * M with M the window's (a register) through the DSP's input registers
+    import evcollide.hdl.dsp as dsp
+    from evcollide.hdl.testbench import MULT18X18DModel
+    monkeypatch.setattr(dsp, "Instance", MULT18X18DModel)
+    cfg = PipelineConfig(**VAR_CFG)
+    ev = synthetic_events(cfg, 6, 60, seed=4, blob=6)
+    coeffs = length_source(cfg, 6, lengths=(700, 2000, 900))
+    res = simulate_pipeline(cfg, ev, coeffs, src=Pacing(0.2, 4, 1), name="pipeline_lengths_dsp",
+                            mult_primitive="mult18x18d")
+    compare(res, expected_windows(cfg, ev, coeffs), "per-window lengths, mult18x18d")
+
+
+def test_per_window_lengths_are_checked():
+    cfg = PipelineConfig(**VAR_CFG)
+    with pytest.raises(ValueError, match=r"^window_us must be in \[700, 2000\], not 600$"):
+        cfg.check_coeffs(WindowCoeffs(window_us=600))
+    fixed = PipelineConfig(width=16, height=12, window_us=2000)
+    with pytest.raises(ValueError, match=r"window_us must be 0 or 2000 \(this configuration"):
+        fixed.check_coeffs(WindowCoeffs(window_us=700))
+    assert fixed.replace(window_us=3000).window_min_us == 3000
+    with pytest.raises(ValueError, match=r"warp_origin_us must be <= 699"):
+        PipelineConfig(**{**VAR_CFG, "warp_origin_us": 1000})
