@@ -272,13 +272,40 @@ def iter_mode_windows(fine: Iterable[Window], still: AlgorithmParams, modes: Mot
         yield Window(index, buf[0].t_start_us, buf[0].t_start_us + need * q, ev), moving
 
 
+def hardware_modes_error(still: AlgorithmParams, modes: MotionModes) -> str | None:
+    """Why the hardware cannot run ``modes`` (None when it can): it takes each window's
+    length and threshold with the coefficients, and nothing else per window, so both modes
+    must share the score test, ``count_min``, the mask chain (support, morphology, the
+    opening's erosion rank), binning and the warp reference; the moving mode's extra tests
+    (two-sided, clip, floor, slope) have no hardware."""
+    mv = modes.moving
+    rank = int(modes.rank) if int(modes.rank) < 16 else int(mv.erode_rank)
+    for name, a, b in (("score", still.score, mv.score), ("count_min", still.count_min,
+                                                          mv.count_min),
+                       ("morphology", still.morphology, mv.morphology),
+                       ("support", still.support, mv.support),
+                       ("erode_rank", still.erode_rank, rank),
+                       ("binning", still.binning, mv.binning),
+                       ("warp_reference", still.warp_reference, mv.warp_reference)):
+        if a != b:
+            return f"both modes need the same {name} (still {a!r}, rotating {b!r})"
+    if modes.retests or modes.slope:
+        return "the two-sided test, the view clip, the floor and the slope have no hardware"
+    return None
+
+
 def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, warp: str =
-              "pinhole", cluster_method: str = "fast", chunks=None, event_filter=None):
-    """Run ``rec`` with the float engine, each window in its mode (see the module
-    docstring); yields ``WindowOutput`` with detections and ``extra["mode"]`` (``still`` or
-    ``moving``) and ``extra["params"]`` (the window's AlgorithmParams). ``omega``: an
+              "pinhole", cluster_method: str = "fast", chunks=None, event_filter=None,
+              engine: str = "float"):
+    """Run ``rec`` each window in its mode (see the module docstring); yields
+    ``WindowOutput`` with detections and ``extra["mode"]`` (``still`` or ``moving``) and
+    ``extra["params"]`` (the window's AlgorithmParams). ``omega``: an
     :class:`~evcollide.host.pipeline.OmegaSource` (its ``camera_omega`` gives both the
-    window's warp rate and the causal mode decision)."""
+    window's warp rate and the causal mode decision). ``engine``: ``float`` (the
+    prototype, every lever) or ``golden``: the bit-exact model of the hardware, one pipeline
+    with per-window lengths (:attr:`PipelineConfig.window_min_us`) given each window's length
+    and its mode's threshold with its coefficients (:func:`hardware_modes_error` says what
+    it cannot run)."""
     from evcollide.host.cluster import cluster_mask
     from evcollide.host.engines import FloatEngine
     from evcollide.host.pipeline import frame_checked
@@ -293,10 +320,24 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
                         stats=stats)
     from evcollide.golden.morphology import apply_morphology
     rank = int(modes.rank)
-    own_morphology = rank < 16 or modes.retests
-    moving_run = modes.moving.replace(morphology="none") if own_morphology else modes.moving
-    engines = {False: FloatEngine(still, camera, warp), True: FloatEngine(moving_run, camera,
-                                                                         warp)}
+    if engine == "golden":
+        from evcollide.host.engines import GoldenEngine
+        why = hardware_modes_error(still, modes)
+        if why is not None:
+            raise ValueError(f"run_modes: the golden engine cannot run these modes: {why}")
+        lengths = (int(still.window_us), int(modes.moving.window_us))
+        hw = GoldenEngine(still.replace(window_us=max(lengths)), camera, warp,
+                          window_min_us=min(lengths))
+        rank, own_morphology = 16, False
+        engines = {False: hw, True: hw}
+    elif engine == "float":
+        own_morphology = rank < 16 or modes.retests
+        moving_run = modes.moving.replace(morphology="none") if own_morphology \
+            else modes.moving
+        engines = {False: FloatEngine(still, camera, warp),
+                   True: FloatEngine(moving_run, camera, warp)}
+    else:
+        raise ValueError(f"run_modes: engine must be float or golden, not {engine!r}")
     t_origin = None
     for win, moving in iter_mode_windows(fine, still, modes, omega.camera_omega):
         if t_origin is None:
@@ -308,8 +349,11 @@ def run_modes(rec, camera, omega, still: AlgorithmParams, modes: MotionModes, wa
         seed = omega.seed_omega(win.t_start_us, win.t_end_us) if warp == "seed" else None
         slope = window_slope(omega.camera_omega, win.t_start_us, win.t_end_us) \
             if moving and modes.slope and warp == "pinhole" else None
-        out = engines[moving].process(win, om, t_origin_us=t_origin, omega_seed=seed,
-                                      omega_slope=slope)
+        if engine == "golden":
+            out = hw.process(win, om, t_origin_us=t_origin, params=params)
+        else:
+            out = engines[moving].process(win, om, t_origin_us=t_origin, omega_seed=seed,
+                                          omega_slope=slope)
         if moving and modes.retests:
             mp = modes.moving
             sm = time_test(out.count, out.time_sum, out.extra["threshold"], mp.window_us,

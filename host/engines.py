@@ -45,7 +45,8 @@ class GoldenEngine:
 
     name = "golden"
 
-    def __init__(self, params: AlgorithmParams, camera: Camera, warp: str):
+    def __init__(self, params: AlgorithmParams, camera: Camera, warp: str,
+                 window_min_us: int | None = None):
         from evcollide.golden.config import PipelineConfig
         from evcollide.golden.model import GoldenPipeline
         from evcollide.host.errors import InputError
@@ -56,20 +57,30 @@ class GoldenEngine:
         self.camera = camera
         self.warp = warp
         try:
-            self.config = PipelineConfig.from_params(params, camera)
+            self.config = PipelineConfig.from_params(params, camera,
+                                                     window_min_us=window_min_us)
         except ValueError as e:
             raise InputError(f"golden engine: {e}") from None
         self.pipeline = GoldenPipeline(self.config)
 
-    def coeffs(self, omega_cam: np.ndarray):
+    def coeffs(self, omega_cam: np.ndarray, params: AlgorithmParams | None = None,
+               window_us: int = 0):
+        """The window's coefficient set; ``params`` (default the engine's) gives its threshold,
+        ``window_us`` its length (0: the configuration's; per-window lengths otherwise)."""
+        from dataclasses import replace
         from evcollide.host.coeffs import window_coeffs
-        return window_coeffs(self.config, self.params, self.camera, omega_cam, self.warp)
+        c = window_coeffs(self.config, params or self.params, self.camera, omega_cam,
+                          self.warp)
+        return replace(c, window_us=int(window_us)) if window_us else c
 
     def process(self, win: Window, omega_cam: np.ndarray, *, t_origin_us: int = 0,
-                omega_seed: np.ndarray | None = None):
+                omega_seed: np.ndarray | None = None, params: AlgorithmParams | None = None):
+        """One window; on an engine with per-window lengths the window's own length
+        (``win.t_end_us - win.t_start_us``) and ``params``' threshold."""
         from evcollide.host.pipeline import WindowOutput
+        length = win.t_end_us - win.t_start_us if self.config.variable_windows else 0
         g = self.pipeline.process_window(win.events, win.index, win.t_start_us,
-                                         self.coeffs(omega_cam))
+                                         self.coeffs(omega_cam, params, length))
         st = g.status
         return WindowOutput(
             index=win.index, t_start_us=win.t_start_us, t_end_us=win.t_end_us,

@@ -217,6 +217,12 @@ def _runs(args) -> list[Run]:
             if not math.isfinite(args.eps) or args.eps <= 0:
                 raise InputError.option("--eps", f"must be a positive number, not {args.eps}")
             params = params.replace(eps=float(args.eps))
+        if modes is not None and args.engine == "golden":
+            from evcollide.host.adaptive import hardware_modes_error
+            why = hardware_modes_error(params, modes)
+            if why is not None:
+                raise InputError.option("--motion-profile", f"--engine golden runs what the "
+                                        f"hardware runs: {why}")
         for w in warps:
             label = name if modes is None else f"{name}+{args.motion_profile}"
             runs.append(Run(label, params, w, modes=modes))
@@ -237,9 +243,9 @@ def _motion_modes(args):
     if name not in PROFILES:
         raise InputError.option("--motion-profile", f"must be one of {', '.join(PROFILES)}, "
                                 f"not {name!r}")
-    if args.engine != "float":
-        raise InputError.option("--motion-profile", "needs --engine float (a prototype of "
-                                "hardware that does not exist yet)")
+    if args.engine not in ("float", "golden"):
+        raise InputError.option("--motion-profile", "needs --engine float (the prototype) or "
+                                "golden (the hardware's per-window lengths)")
     if getattr(args, "adaptive_window", None) is not None:
         raise InputError.option("--motion-profile", "cannot be combined with "
                                 "--adaptive-window")
@@ -404,7 +410,7 @@ def _modes_tally(rec, chunks, run: Run, args, bar=None):
     frame = truth_frame(run.warp)
     tally, tally_end = Tally(), Tally()
     for out in run_modes(rec, cam, omega, run.params, run.modes, run.warp, args.cluster,
-                         chunks=iter(chunks), event_filter=filt):
+                         chunks=iter(chunks), event_filter=filt, engine=args.engine):
         p = out.extra.pop("params")
         length = out.t_end_us - out.t_start_us
         ref = p.warp_origin_us if frame == "warped" else 0

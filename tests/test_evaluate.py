@@ -843,3 +843,38 @@ def test_quiet_small_frame_is_binned(tmp_path, capsys):
                  "--json", str(js)]) == 0
     assert "binning 2 x 2" in capsys.readouterr().err
     assert json.loads(js.read_text())["summary"]["binning"] == 2
+
+
+HW_MODES = ("--morphology", "open", "--erode-rank", "12", "--warp-reference", "start",
+            "--motion-profile", "rotating_open", "--motion-rank", "12", "--motion-set",
+            "support=1")
+
+
+def test_motion_modes_on_the_golden_engine_equal_the_rtl_twin(tmp_path, monkeypatch):
+    # --engine golden runs the modes on one bit-exact pipeline with per-window lengths: the
+    # still windows 50 ms, the rotating ones 20 ms, each with its mode's threshold
+    from evcollide.golden.model import GoldenPipeline
+    seen = []
+    real = GoldenPipeline.process_window
+    monkeypatch.setattr(GoldenPipeline, "process_window", lambda self, ev, k, t, c, **kw: (
+        seen.append((self.config.window_min_us, self.config.window_us, c.window_us))
+        or real(self, ev, k, t, c, **kw)))
+    doc = _run(tmp_path, "--preset", "dynamic_1", "--seed", "3", "--duration", "0.12",
+               "--engine", "golden", *HW_MODES)
+    assert doc["presets"]["dynamic_1"]["windows"] == len(seen) >= 3, (doc, seen)
+    assert {s[:2] for s in seen} == {(20_000, 50_000)}, seen
+    assert {s[2] for s in seen} == {20_000}, "dynamic_1 rotates in every window"
+
+
+@pytest.mark.parametrize("extra, needle", [
+    ((), "both modes need the same morphology (still 'close_open', rotating 'open')"),
+    (("--morphology", "open", "--erode-rank", "12", "--warp-reference", "start",
+      "--motion-set", "support=1", "--motion-two-sided"), "the two-sided test, the view clip"),
+])
+def test_motion_modes_on_the_golden_engine_refuse_what_the_hardware_lacks(extra, needle,
+                                                                          capsys):
+    rc = main(["evaluate", "--preset", "dynamic_1", "--duration", "0.05", "--quiet",
+               "--engine", "golden", "--motion-profile", "rotating_open", "--motion-rank", "12",
+               *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err, err
