@@ -428,7 +428,8 @@ class PipelineConfig:
     def from_params(cls, params: AlgorithmParams, camera, **fx) -> "PipelineConfig":
         """The configuration that runs ``params`` on ``camera`` (a :class:`Camera` or a
         ``(width, height)`` pair): window, binning, score, count_min and morphology from
-        ``params`` (and its support filter); the principal point from the camera's intrinsics
+        ``params`` (and its support filter; with ego-motion modes the longest window and
+        per-window lengths down to the shortest); the principal point from the camera's intrinsics
         (else the frame centre);
         the warp formats designed for the frame and the camera's focal lengths. ``fx``
         overrides fields (e.g. ``time_bits=12``) or the design knobs ``warp_order``,
@@ -449,11 +450,14 @@ class PipelineConfig:
         for k, (w, h, b) in PRESETS.items():
             if (w, h, b) == (width, height, params.binning):
                 name = k
+        w_min, w_max = params.window_lengths
         kw = {"width": width, "height": height, "binning": params.binning,
-              "window_us": int(params.window_us), "score": params.score,
+              "window_us": w_max, "score": params.score,
               "count_min": int(params.count_min), "morphology": params.morphology,
-              "erode_rank": int(params.erode_rank), "support": int(params.support), "warp_origin_us": int(params.warp_origin_us),
-              "name": name}
+              "erode_rank": int(params.erode_rank), "support": int(params.support),
+              "warp_origin_us": int(params.warp_origin_us), "name": name}
+        if w_min < w_max:
+            kw["window_min_us"] = w_min    # ego-motion modes: per-window lengths
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)

@@ -14,6 +14,7 @@ floating point, the golden model and the RTL in fixed point). Profiles:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 __all__ = ["AlgorithmParams", "PROFILES", "profile", "SCORES", "MORPHOLOGIES", "WARPS",
@@ -66,6 +67,15 @@ class AlgorithmParams:
       of 100 or 120 Hz light before it, within the tolerance (a room lit by flickering lamps:
       :class:`evcollide.host.flicker.FlickerFilter`); host-side, no part of the golden model or
       the RTL.
+    - ``moving_window_us``: ``None`` (one mode) or the window length of the *rotating* mode
+      (ego-motion modes): the host decides each window's mode as it starts, from the
+      IMU's mean rate over the ``motion_lookback_us`` before it (causal): from
+      ``motion_switch_rad_s`` on the window is ``moving_window_us`` long and its threshold is
+      capped at ``moving_threshold_cap``; below, it is ``window_us`` long with the threshold of
+      ``window_threshold``. Everything else (score, morphology, support, binning, warp
+      reference) is shared: the hardware takes each window's length and threshold with its
+      coefficients and nothing else per window (:meth:`for_mode`; docs/evaluation.md,
+      "Ego-motion modes").
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
       halves the longest rotation an event is warped over, which keeps the hardware's one
@@ -92,6 +102,10 @@ class AlgorithmParams:
     warp_reference: str = "start"
     flicker_lock: float | None = None
     flicker_filter_us: int | None = None
+    moving_window_us: int | None = None
+    moving_threshold_cap: float | None = None
+    motion_switch_rad_s: float = 0.04
+    motion_lookback_us: int = 10_000
 
     def __post_init__(self):
         if int(self.window_us) <= 0:
@@ -127,6 +141,49 @@ class AlgorithmParams:
         if self.warp_reference not in WARP_REFERENCES:
             raise ValueError(f"warp_reference must be one of {', '.join(WARP_REFERENCES)}, "
                              f"not {self.warp_reference!r}")
+        mw = self.moving_window_us
+        if mw is not None:
+            if isinstance(mw, bool) or not isinstance(mw, int) or mw <= 0:
+                raise ValueError(f"moving_window_us must be None or a positive integer, "
+                                 f"not {mw!r}")
+            if self.warp_reference != "start":
+                raise ValueError("ego-motion modes (moving_window_us) need warp_reference "
+                                 "'start' (one reference for windows of two lengths)")
+            if math.gcd(int(self.window_us), mw) < 100:
+                raise ValueError(f"window_us {self.window_us} and moving_window_us {mw} must "
+                                 f"share a grid of at least 100 us")
+        cap = self.moving_threshold_cap
+        if cap is not None and not -1.0 <= float(cap) <= 1.0:
+            raise ValueError(f"moving_threshold_cap must be None or in [-1, 1], not {cap!r}")
+        sw = self.motion_switch_rad_s
+        if isinstance(sw, bool) or not (math.isfinite(float(sw)) and float(sw) >= 0):
+            raise ValueError(f"motion_switch_rad_s must be a rate >= 0, not {sw!r}")
+        if int(self.motion_lookback_us) <= 0:
+            raise ValueError(f"motion_lookback_us must be positive, not "
+                             f"{self.motion_lookback_us!r}")
+
+    @property
+    def has_modes(self) -> bool:
+        """Ego-motion modes: each window still or rotating (``moving_window_us``)."""
+        return self.moving_window_us is not None
+
+    @property
+    def window_lengths(self) -> tuple[int, int]:
+        """``(shortest, longest)`` window of the profile (one length without modes)."""
+        ws = (int(self.window_us), int(self.moving_window_us or self.window_us))
+        return min(ws), max(ws)
+
+    def for_mode(self, moving: bool) -> "AlgorithmParams":
+        """The one-mode parameters of a still (``moving`` False) or rotating window: the
+        rotating one ``moving_window_us`` long with the threshold capped at
+        ``moving_threshold_cap`` (and no gate); both without the modes' own fields."""
+        if not self.has_modes:
+            return self
+        one = replace(self, moving_window_us=None, moving_threshold_cap=None)
+        if moving:
+            one = replace(one, window_us=int(self.moving_window_us),
+                          threshold_cap=self.moving_threshold_cap, gate_rad_s=None)
+        return one
 
     @property
     def warp_origin_us(self) -> int:
@@ -186,6 +243,18 @@ PROFILES: dict[str, AlgorithmParams] = {
     "rotating_open": AlgorithmParams(window_us=20_000, threshold=-1.0, adaptive_a=50.0,
                                      threshold_cap=0.15, score="time", morphology="open",
                                      eps=20.0, warp_reference="start"),
+    # docs/evaluation.md, "Ego-motion modes" (session 10): each window still or rotating,
+    # chosen by the host from the IMU's rate over the 10 ms before it (0.04 rad/s = 2.3
+    # deg/s). Still: 50 ms with the default's schedule (b = -1: every pixel with an event);
+    # rotating: 20 ms with the time test at min(-1 + 50|omega|, 0.15). One mask chain for
+    # both, as in the hardware: the support filter (k = 1), then the 4x4 opening with a
+    # "12 of 16" erosion (tolerates the sparse masks of both modes without the closing,
+    # which would turn the rotating background's scattered pixels into blobs); all
+    # warped to the window start (one reference for two lengths).
+    "modes": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
+                             morphology="open", erode_rank=12, support=1, eps=20.0,
+                             warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
+                             moving_window_us=20_000, moving_threshold_cap=0.15),
 }
 
 

@@ -58,7 +58,8 @@ from evcollide.golden.types import EVENT_DTYPE
 from evcollide.host.windows import Window
 
 __all__ = ["AdaptiveWindow", "iter_adaptive_windows", "rank_erode4x4", "rank_open4x4",
-           "MotionModes", "iter_mode_windows", "run_modes", "time_test", "end_view_box"]
+           "MotionModes", "iter_mode_windows", "iter_profile_windows", "profile_quantum_us",
+           "run_modes", "hardware_modes_error", "time_test", "end_view_box"]
 
 
 @dataclass(frozen=True)
@@ -248,7 +249,34 @@ def iter_mode_windows(fine: Iterable[Window], still: AlgorithmParams, modes: Mot
     ``modes.quantum_us(still)``): ``(window, moving)``, numbered from 0; each window's mode is
     decided at its start by :meth:`MotionModes.is_moving`. The last window keeps its nominal
     length even when the recording ends inside it."""
-    q = modes.quantum_us(still)
+    return _two_length_windows(fine, modes.quantum_us(still), int(still.window_us),
+                               int(modes.moving.window_us),
+                               lambda t, t0: modes.is_moving(omega_fn, t, t0))
+
+
+def profile_quantum_us(params: AlgorithmParams) -> int:
+    """The window grid of a profile with ego-motion modes: the gcd of its two lengths."""
+    return math.gcd(*params.window_lengths)
+
+
+def iter_profile_windows(fine: Iterable[Window], params: AlgorithmParams,
+                         omega_fn: Callable[[int, int], np.ndarray]
+                         ) -> Iterator[tuple[Window, bool]]:
+    """The windows of a profile with ego-motion modes (``params.has_modes``) from the
+    quantum windows ``fine`` (``iter_windows`` with :func:`profile_quantum_us`):
+    ``(window, moving)``. A window is rotating when the camera-frame rate averaged over the
+    ``motion_lookback_us`` before its start (window 0: its first ``motion_lookback_us``) is
+    at least ``motion_switch_rad_s``: a causal choice, made before the window starts, which
+    the host sends to the hardware with the window's coefficients (its length)."""
+    modes = MotionModes(params.for_mode(True), float(params.motion_switch_rad_s),
+                        lookback_us=int(params.motion_lookback_us))
+    return _two_length_windows(fine, profile_quantum_us(params), int(params.window_us),
+                               int(params.moving_window_us),
+                               lambda t, t0: modes.is_moving(omega_fn, t, t0))
+
+
+def _two_length_windows(fine, q: int, still_us: int, moving_us: int, decide
+                        ) -> Iterator[tuple[Window, bool]]:
     buf: list[Window] = []
     need = 0
     moving = False
@@ -258,8 +286,8 @@ def iter_mode_windows(fine: Iterable[Window], still: AlgorithmParams, modes: Mot
         if t_origin is None:
             t_origin = fw.t_start_us
         if not buf:
-            moving = modes.is_moving(omega_fn, fw.t_start_us, t_origin)
-            need = (modes.moving if moving else still).window_us // q
+            moving = bool(decide(fw.t_start_us, t_origin))
+            need = (moving_us if moving else still_us) // q
         buf.append(fw)
         if len(buf) < need:
             continue

@@ -25,10 +25,13 @@ class FloatEngine:
         self.warp = warp
 
     def process(self, win: Window, omega_cam: np.ndarray, *, t_origin_us: int = 0,
-                omega_seed: np.ndarray | None = None, omega_slope: np.ndarray | None = None):
+                omega_seed: np.ndarray | None = None, omega_slope: np.ndarray | None = None,
+                params: AlgorithmParams | None = None):
+        """One window with ``params`` (default the engine's: one mode's parameters)."""
         from evcollide.golden.reference import process_window
         from evcollide.host.pipeline import WindowOutput
-        im = process_window(win.events, win.t_start_us, omega_cam, self.camera, self.params,
+        im = process_window(win.events, win.t_start_us, omega_cam, self.camera,
+                            params or self.params,
                             warp=self.warp, t_origin_us=t_origin_us, omega_seed=omega_seed,
                             omega_slope=omega_slope)
         return WindowOutput(
@@ -57,8 +60,8 @@ class GoldenEngine:
         self.camera = camera
         self.warp = warp
         try:
-            self.config = PipelineConfig.from_params(params, camera,
-                                                     window_min_us=window_min_us)
+            fx = {} if window_min_us is None else {"window_min_us": window_min_us}
+            self.config = PipelineConfig.from_params(params, camera, **fx)
         except ValueError as e:
             raise InputError(f"golden engine: {e}") from None
         self.pipeline = GoldenPipeline(self.config)
@@ -109,9 +112,9 @@ class RtlEngine:
         return self._impl.coeffs(omega_cam)
 
     def process(self, win: Window, omega_cam: np.ndarray, *, t_origin_us: int = 0,
-                omega_seed: np.ndarray | None = None):
+                omega_seed: np.ndarray | None = None, params: AlgorithmParams | None = None):
         return self._impl.process(win, omega_cam, t_origin_us=t_origin_us,
-                                  omega_seed=omega_seed)
+                                  omega_seed=omega_seed, params=params)
 
     def run_words(self, blocks, omega_for, *, max_windows: int | None = None,
                   keep_events: bool = False, stats=None):

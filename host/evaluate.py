@@ -436,9 +436,22 @@ def _scene_tally(rec, chunks, run: Run, args, fine_truth: dict, bar=None):
         return _modes_tally(rec, chunks, run, args, bar)
     cam = rec.camera()
     params = run.params
-    omega = OmegaSource(cam, imu=rec.imu(), window_us=params.window_us)
+    from evcollide.host.adaptive import profile_quantum_us
+    omega = OmegaSource(cam, imu=rec.imu(), window_us=profile_quantum_us(params)
+                        if params.has_modes else params.window_us)
     t0 = rec.first_event_us()
     adaptive = future_config(args, cam, params)["adaptive"]
+    if params.has_modes:
+        # Ego-motion modes: each window is scored against the truth of its own span (its
+        # mode's length), in the frame of its warp reference (the start).
+        def span_truth(out, extent="window"):
+            length = out.t_end_us - out.t_start_us
+            ref_k = params.warp_origin_us if truth_frame(run.warp) == "warped" else 0
+            got = rec.ground_truth(length, out.t_start_us, truth_frame(run.warp), ref_k,
+                                   extent=extent)
+            return got[0] if got else []
+        return _score_run(rec, cam, omega, run, args, span_truth, iter(chunks), bar,
+                          end_of=lambda out: span_truth(out, "end"))
     step = params.window_us if adaptive is None else adaptive.quantum_us
     # A compensating warp puts the mask in the camera frame at its reference time (window
     # start or centre): the truth follows it (SyntheticRecording.ground_truth, frame
@@ -573,15 +586,22 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                     r.notes.append(n)
             params = r.params
             adaptive = future_config(args, cam, params)["adaptive"]
-            key = (params.window_us, adaptive)
+            key = (params.window_us, adaptive, params.moving_window_us,
+                   params.motion_switch_rad_s)
             if key not in truths:
+                from evcollide.host.adaptive import (iter_adaptive_windows,
+                                                     iter_profile_windows, profile_quantum_us)
                 src = frame_checked(rec.chunks(), cam.width, cam.height, rec.where)
-                step = params.window_us if adaptive is None else adaptive.quantum_us
+                step = (adaptive.quantum_us if adaptive is not None else
+                        profile_quantum_us(params) if params.has_modes else params.window_us)
                 wins = iter_windows(src, step, source=str(rec.path),
                                     origin_kind=rec.origin_kind, where=rec.where)
                 if adaptive is not None:
-                    from evcollide.host.adaptive import iter_adaptive_windows
                     wins = iter_adaptive_windows(wins, adaptive)
+                if params.has_modes:
+                    # the truth of the same windows the run makes (each in its mode)
+                    wins = (w for w, _ in iter_profile_windows(wins, params,
+                                                               omega.camera_omega))
                 out = []
                 for boxes in iter_recording_truth(wins, cam.width, cam.height):
                     out.append(boxes)

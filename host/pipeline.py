@@ -213,7 +213,8 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
     flicker_only = (isinstance(filt, EventFilter) and filt.flicker is not None
                     and filt.activity is None and filt.polarity is None)
     if (cfg.engine == "rtl" and chunks is None and (filt is None or flicker_only)
-            and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")):
+            and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")
+            and not params.has_modes):
         if flicker_only:
             stats.extra["flicker_filter"] = ("not applied: --engine rtl decodes the RAW EVT "
                                              "3.0 words itself, as the board does")
@@ -228,13 +229,23 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
     adaptive = cfg.adaptive
     if adaptive is not None and cfg.engine != "float":
         raise InputError.option("--adaptive-window", "needs --engine float")
-    windows = iter_windows(src, params.window_us if adaptive is None else adaptive.quantum_us,
-                           source=str(rec.path), origin_kind=rec.origin_kind, where=rec.where,
-                           stats=stats)
+    if adaptive is not None and params.has_modes:
+        raise InputError.option("--adaptive-window", "cannot be combined with a profile with "
+                                "ego-motion modes (each window's length is its mode's)")
+    from evcollide.host.adaptive import profile_quantum_us
+    quantum = (adaptive.quantum_us if adaptive is not None else
+               profile_quantum_us(params) if params.has_modes else params.window_us)
+    windows = iter_windows(src, quantum, source=str(rec.path), origin_kind=rec.origin_kind,
+                           where=rec.where, stats=stats)
     if adaptive is not None:
         from evcollide.host.adaptive import iter_adaptive_windows
         windows = iter_adaptive_windows(windows, adaptive)
-    for n, win in enumerate(windows):
+    if params.has_modes:
+        from evcollide.host.adaptive import iter_profile_windows
+        moded = iter_profile_windows(windows, params, omega.camera_omega)
+    else:
+        moded = ((w, None) for w in windows)
+    for n, (win, moving) in enumerate(moded):
         if cfg.max_windows is not None and n >= cfg.max_windows:
             break
         if t_origin is None:
@@ -246,7 +257,13 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
             engine.params = params.replace(window_us=win.t_end_us - win.t_start_us)
         om = omega.camera_omega(win.t_start_us, win.t_end_us)
         seed = omega.seed_omega(win.t_start_us, win.t_end_us) if cfg.warp == "seed" else None
-        out = engine.process(win, om, t_origin_us=t_origin, omega_seed=seed)
+        if moving is None:
+            out = engine.process(win, om, t_origin_us=t_origin, omega_seed=seed)
+        else:
+            # ego-motion modes: the window's own mode (its length and threshold)
+            out = engine.process(win, om, t_origin_us=t_origin, omega_seed=seed,
+                                 params=params.for_mode(moving))
+            out.extra["mode"] = "rotating" if moving else "still"
         out.omega = om
         _clustered(out, params, cfg, raw_events)
         if cfg.event_filter is not None:

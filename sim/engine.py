@@ -75,9 +75,16 @@ class RtlEngine:
         self._words_session = None
         self._prev_close = -1
 
-    def coeffs(self, omega_cam: np.ndarray):
+    def coeffs(self, omega_cam: np.ndarray, params: AlgorithmParams | None = None,
+               window_us: int = 0):
+        """The window's coefficient set (as :meth:`evcollide.host.engines.GoldenEngine.coeffs`:
+        ``params``' threshold, ``window_us`` its length on a configuration with per-window
+        lengths)."""
+        from dataclasses import replace
         from evcollide.host.coeffs import window_coeffs
-        return window_coeffs(self.config, self.params, self.camera, omega_cam, self.warp)
+        c = window_coeffs(self.config, params or self.params, self.camera, omega_cam,
+                          self.warp)
+        return replace(c, window_us=int(window_us)) if window_us else c
 
     def _start(self):
         from .session import RtlSession
@@ -101,8 +108,9 @@ class RtlEngine:
                 "stall_cycles": int(r.stall_cycles)}
 
     def process(self, win, omega_cam: np.ndarray, *, t_origin_us: int = 0,
-                omega_seed: np.ndarray | None = None):
+                omega_seed: np.ndarray | None = None, params: AlgorithmParams | None = None):
         from evcollide.host.pipeline import WindowOutput
+        length = win.t_end_us - win.t_start_us if self.config.variable_windows else 0
         if self._session is None or win.index == 0:
             self._start()
         s = self._session
@@ -110,7 +118,8 @@ class RtlEngine:
             raise InputError(f"rtl engine: windows must come in order, expected window "
                              f"{s.fed}, not {win.index}")
         try:
-            s.feed(win.index, win.t_start_us, win.events, self.coeffs(omega_cam))
+            s.feed(win.index, win.t_start_us, win.events,
+                   self.coeffs(omega_cam, params, length))
             (r,) = s.collect(win.index + 1)
         except ValueError as e:
             raise InputError(f"rtl engine: window {win.index}: {e}") from None

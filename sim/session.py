@@ -146,7 +146,8 @@ class RtlSession:
              due: np.ndarray | None = None, tick_due: int | None = None) -> None:
         """Queue window ``index`` (the next one: windows are fed in order from 0): its events
         (EVENT_DTYPE, all in ``[t_start, t_start + W)``, sorted), the closing tick at
-        ``t_start + W`` and its coefficient set. ``due`` (per event) and ``tick_due``: the
+        ``t_start + W`` and its coefficient set (``W`` the window's length:
+        ``config.window_of(coeffs)``). ``due`` (per event) and ``tick_due``: the
         earliest clock each may be offered (default 0)."""
         if index != self.fed:
             raise ValueError(f"windows must be fed in order: expected window {self.fed}, "
@@ -164,7 +165,7 @@ class RtlSession:
         words = np.empty(n + 1, np.uint64)
         if n:
             words[:n] = np.asarray(event_words(cfg, events), dtype=np.uint64)
-        words[n] = tick_words(cfg, [int(t_start_us) + cfg.window_us])[0]
+        words[n] = tick_words(cfg, [int(t_start_us) + cfg.window_of(coeffs)])[0]
         d = np.zeros(n + 1, np.uint64)
         if due is not None:
             d[:n] = np.asarray(due, np.uint64)

@@ -878,3 +878,21 @@ def test_motion_modes_on_the_golden_engine_refuse_what_the_hardware_lacks(extra,
                *extra])
     err = capsys.readouterr().err
     assert rc == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("engine", ["float", "golden"])
+def test_modes_profile_windows_follow_the_rotation(tmp_path, engine):
+    # the modes profile through the ordinary pipeline: a still camera gets 50 ms windows, a
+    # rotating one 20 ms windows, each scored against the truth of its own span
+    doc = _run(tmp_path, "--preset", "static,dynamic_1", "--seed", "3", "--duration", "0.2",
+               "--profile", "modes", "--engine", engine)
+    assert doc["presets"]["static"]["windows"] == 4, doc["presets"]["static"]
+    assert doc["presets"]["dynamic_1"]["windows"] == 10, doc["presets"]["dynamic_1"]
+    assert doc["presets"]["dynamic_1"]["detection_area"] > 0.5, doc["presets"]["dynamic_1"]
+
+
+def test_modes_profile_refuses_the_adaptive_window(capsys):
+    rc = main(["evaluate", "--preset", "static", "--duration", "0.05", "--quiet", "--profile",
+               "modes", "--adaptive-window", "1000"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot be combined with a profile with ego-motion modes" in err, err

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -231,3 +233,32 @@ def test_per_window_lengths_scale_tau_and_split_the_stream():
     got = [(w.index, w.t_start_us, int(w.status.events_in)) for w in GoldenPipeline(cfg).run(
         ev, lambda k, t0: WindowCoeffs(window_us=lengths[k]))]
     assert got == [(0, 0, 2), (1, 20_000, 2), (2, 70_000, 2), (3, 90_000, 1)]
+
+
+def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration():
+    from evcollide.golden.params import profile
+    p = profile("modes")
+    assert p.has_modes and p.window_lengths == (20_000, 50_000)
+    still, rot = p.for_mode(False), p.for_mode(True)
+    assert not still.has_modes and not rot.has_modes
+    assert (still.window_us, rot.window_us) == (50_000, 20_000)
+    assert still.window_threshold(0.0) == -1.0 and still.window_threshold(0.05) >= 1.0
+    assert rot.window_threshold(0.0) == -1.0 and rot.window_threshold(3.0) == 0.15
+    for one in (still, rot):       # the mask chain is shared: the hardware switches none of it
+        assert (one.morphology, one.erode_rank, one.support, one.warp_origin_us) == (
+            "open", 12, 1, 0)
+    cfg = PipelineConfig.from_params(p, (240, 180))
+    assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 12)
+    assert cfg.variable_windows and profile("default").window_lengths == (50_000, 50_000)
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(moving_window_us=20_000, warp_reference="centre"), "need warp_reference 'start'"),
+    (dict(moving_window_us=0), "moving_window_us must be None or a positive integer"),
+    (dict(moving_window_us=20_050, window_us=50_000), "must share a grid of at least 100 us"),
+    (dict(moving_threshold_cap=2.0), "moving_threshold_cap must be None or in [-1, 1]"),
+    (dict(motion_switch_rad_s=-1.0), "motion_switch_rad_s must be a rate >= 0"),
+])
+def test_modes_parameters_are_checked(kw, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        AlgorithmParams(**kw)

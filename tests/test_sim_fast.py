@@ -276,3 +276,26 @@ def test_synthetic_preset(preset, big_session):
     big_session.reset()
     got, _ = run_session(BIG, wins, coeffs, session=big_session)
     check_all(BIG, wins, coeffs, got, preset)
+
+
+def test_per_window_lengths_every_window(small):
+    # Ego-motion modes' hardware: each coefficient set carries its window's length (800 to
+    # 2000 us here) and the RTL closes each window on it; every window equal to the golden
+    # model, with the opening's 12-of-16 erosion and the support filter of the modes profile.
+    from dataclasses import replace
+    from evcollide.host.windows import Window
+    cfg = small.replace(window_min_us=800, morphology="open", erode_rank=12, support=1)
+    assert cfg.variable_windows
+    ev = random_stream(small, 8, seed=21, max_events=2 * small.pixels)
+    lengths = (2000, 800, 1200, 800, 800, 2000, 1600)
+    plan = CoeffPlan(cfg, 5)
+    wins, coeffs, t, k = [], [], int(ev["t"][0]), 0
+    while t <= int(ev["t"][-1]):
+        w_k = lengths[k % len(lengths)]
+        sel = (ev["t"] >= t) & (ev["t"] < t + w_k)
+        wins.append(Window(k, t, t + w_k, ev[sel]))
+        coeffs.append(replace(plan(k), window_us=w_k))
+        t, k = t + w_k, k + 1
+    got, _ = run_session(cfg, wins, coeffs)
+    exp = check_all(cfg, wins, coeffs, got, "per-window lengths")
+    assert len(exp) > 8 and sum(g.mask.sum() for g in exp) > 0
