@@ -390,6 +390,8 @@ class BoardSession:
         self.assembler = WindowAssembler(self.fmt)
         self.results: list[RunWindow] = []
         self.sent_sets = 0
+        self._starts: dict[int, int] = {}   # window index -> start (us), as sent
+        self._lengths: dict[int, int] = {}  # window index -> length (us), as sent
         self.unclustered = 0
         self.max_backlog = 0
         self._pending: list[BoardWindow] = []
@@ -417,9 +419,12 @@ class BoardSession:
                 self._pending.append(w)
 
     def _send_coeffs(self) -> None:
-        W = self.config.window_us
+        # Window k starts where window k-1 ends: with per-window lengths (ego-motion modes)
+        # each set's own length (config.window_of) places the next.
         k = self.sent_sets
-        c = self.coeffs(k, self.assembler.origin + k * W)
+        t = self.assembler.origin if k == 0 else self._starts[k - 1] + self._lengths[k - 1]
+        c = self.coeffs(k, t)
+        self._starts[k], self._lengths[k] = t, self.config.window_of(c)
         self.port.write(self.fmt.coeffs_message(c))
         self.sent_sets += 1
 
@@ -515,7 +520,8 @@ class BoardSession:
         }
 
     def _deliver(self, win: BoardWindow, detections) -> None:
-        t_start = self.assembler.origin + win.index * self.config.window_us
+        t_start = self._starts.get(win.index,
+                                   self.assembler.origin + win.index * self.config.window_us)
         omega = getattr(self.coeffs, "omegas", {}).get(win.index)
         r = RunWindow(win, t_start, detections, omega)
         self.results.append(r)

@@ -30,6 +30,8 @@ IMU: ``offline`` uses the window's own interval, ``causal`` the previous window'
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import math
 
 import numpy as np
@@ -166,19 +168,51 @@ class CoeffSource:
         self.gyro = None if gyro is None else np.asarray(gyro, dtype=np.float64).reshape(3)
         self._integ = ImuIntegrator(imu) if imu is not None else None
         self.omegas: dict[int, np.ndarray] = {}
+        self.modes: dict[int, str] = {}      # ego-motion modes: each window's, by index
+        self._t_origin: int | None = None
 
-    def omega(self, t_start_us: int) -> np.ndarray:
-        """The camera-frame rate (3,) rad/s of the window starting at ``t_start_us``."""
+    def omega(self, t_start_us: int, window_us: int | None = None) -> np.ndarray:
+        """The camera-frame rate (3,) rad/s of the window starting at ``t_start_us``
+        (``window_us`` long, default the configuration's window)."""
         if self.gyro is not None:
             w_imu = self.gyro
         elif self._integ is not None:
-            w_imu = self._integ.window_means([int(t_start_us)], self.config.window_us,
-                                             self.mode)[0]
+            w = self.config.window_us if window_us is None else int(window_us)
+            w_imu = self._integ.window_means([int(t_start_us)], w, self.mode)[0]
         else:
             w_imu = np.zeros(3)
         return self.camera.r_cam_imu @ w_imu
 
+    def moving(self, t_start_us: int) -> bool:
+        """Ego-motion modes (``params.has_modes``): the window starting at ``t_start_us`` is
+        rotating when the camera-frame rate over the ``motion_lookback_us`` before it reaches
+        ``motion_switch_rad_s`` (as :func:`evcollide.host.adaptive.iter_profile_windows`,
+        which the other engines use; the stream's first window looks at its own start)."""
+        p = self.params
+        look = int(p.motion_lookback_us)
+        if self.gyro is not None:
+            w_imu = self.gyro
+        elif self._integ is not None:
+            lo = int(t_start_us) - look
+            if self._t_origin is not None and lo < self._t_origin:
+                lo = self._t_origin
+            w_imu = self._integ.window_means([lo], look, "offline")[0]
+        else:
+            w_imu = np.zeros(3)
+        return float(np.linalg.norm(self.camera.r_cam_imu @ w_imu)) >= float(
+            p.motion_switch_rad_s)
+
     def __call__(self, k: int, t_start_us: int) -> WindowCoeffs:
-        w = self.omega(t_start_us)
+        if k == 0:
+            self._t_origin = int(t_start_us)
+        if not self.params.has_modes:
+            w = self.omega(t_start_us)
+            self.omegas[int(k)] = w
+            return window_coeffs(self.config, self.params, self.camera, w, self.warp)
+        moving = self.moving(t_start_us)
+        one = self.params.for_mode(moving)
+        w = self.omega(t_start_us, one.window_us)
         self.omegas[int(k)] = w
-        return window_coeffs(self.config, self.params, self.camera, w, self.warp)
+        self.modes[int(k)] = "rotating" if moving else "still"
+        c = window_coeffs(self.config, one, self.camera, w, self.warp)
+        return replace(c, window_us=int(one.window_us))

@@ -258,3 +258,29 @@ def test_link_errors_counted():
     assert got == [(BoardMsg.INFO, fmt.fingerprint)]     # bit 32 clear: not started
     assert seen["rx_errors"] == 3, seen
     assert seen["coeff_sets"] == 0
+
+
+def test_board_windows_match_golden_with_per_window_lengths():
+    # ego-motion modes on the board: each coefficient set sent over the link carries its
+    # window's length; the board's windows equal the golden model's, each cut at its length
+    from dataclasses import replace
+    cfg = PipelineConfig(width=16, height=12, window_us=2000, window_min_us=800,
+                         score="time_or_count", count_min=2, morphology="open", erode_rank=12,
+                         support=1)
+    ev = synthetic_events(cfg, 3, 50, seed=5, blob=6)
+    words = sensor_words(cfg, ev)
+    base = _coeffs(cfg, 2)
+    lengths = (2000, 800, 1200, 800, 2000, 800, 1600)
+    coeffs = lambda k, t: replace(base(k, t), window_us=lengths[k % len(lengths)])  # noqa: E731
+    exp = expected_board_windows(cfg, words, coeffs)
+    assert len(exp) >= 5 and sum(len(e.pixels) for e in exp) > 0
+    fmt = LinkFormat(cfg)
+    assert fmt.coeff_bits > LinkFormat(cfg.replace(window_min_us=2000)).coeff_bits
+    wins, asm, parser, _ = run_board(cfg, words, coeffs, len(exp), pacing=Pacing(0.3, 4, 3),
+                                     name="board_lengths")
+    assert parser.errors == 0 and asm.errors == 0
+    for w, e in zip(wins, exp):
+        assert w.index == e.index and np.array_equal(w.pixels, e.pixels), \
+            f"window {e.index}: {len(w.pixels)} pixels, golden {len(e.pixels)}"
+        for k, v in e.status.items():
+            assert w.status[k] == v, f"window {e.index}: {k} = {w.status[k]}, golden {v}"

@@ -163,3 +163,31 @@ def test_run_cli_bad_options(argv, message):
     with pytest.raises(InputError) as err:
         run_cli(ap.parse_args(argv))
     assert str(err.value).startswith(message), str(err.value)
+
+
+def test_coefficient_source_picks_each_windows_mode_and_length():
+    # the board's host decides each window's mode from the IMU before the window starts and
+    # sends its length with its coefficients; the golden model then cuts the same windows
+    from evcollide.golden.types import Imu
+    params = profile("modes")
+    cam = Camera(240, 180).with_intrinsics(200.0, 200.0, 119.5, 89.5)
+    cfg = board_config("davis240", params, cam)
+    assert (cfg.window_min_us, cfg.window_us) == (20_000, 50_000)
+    # still for 60 ms, then a yaw of 1 rad/s
+    t = np.arange(0, 200_000, 1000)
+    gyro = np.zeros((t.size, 3))
+    gyro[t >= 60_000, 1] = 1.0
+    src = CoeffSource(cfg, params, cam, imu=Imu(t, gyro))
+    starts, lengths, t0 = [], [], 0
+    for k in range(5):
+        c = src(k, t0)
+        starts.append(t0)
+        lengths.append(cfg.window_of(c))
+        t0 += lengths[-1]
+    # window 1 starts at 50 ms (still before it), window 2 at 100 ms (rotating before it)
+    assert lengths == [50_000, 50_000, 20_000, 20_000, 20_000], (starts, lengths)
+    assert src.modes == {0: "still", 1: "still", 2: "rotating", 3: "rotating", 4: "rotating"}
+    from evcollide.host.coeffs import threshold_fx
+    # still: b = -1 (every pixel with an event); rotating: the cap 0.15 of the time test
+    assert src(0, 0).thr_fx == threshold_fx(cfg, -1.0)
+    assert src(2, 100_000).thr_fx == threshold_fx(cfg, 0.15)
