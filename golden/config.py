@@ -268,8 +268,9 @@ class WindowCoeffs:
     (signed integers in their :class:`CoeffFormat`), ``thr_fx``, the window's threshold
     (signed ``T + F + 2`` bits, units of ``2**-F`` tau steps), and ``window_us``, the window's
     length (0: the configuration's ``window_us``; another length only on a configuration with
-    per-window lengths, ``window_min_us < window_us``). :meth:`PipelineConfig.check_coeffs`
-    validates them."""
+    per-window lengths, ``window_min_us < window_us``), and ``erode_rank``, the rank of the
+    window's opening erosion (0: the configuration's ``erode_rank``; 1..15 on a configuration
+    with ``per_window_rank``). :meth:`PipelineConfig.check_coeffs` validates them."""
 
     a: int = 0
     b: int = 0
@@ -279,6 +280,7 @@ class WindowCoeffs:
     q: int = 0
     thr_fx: int = 0
     window_us: int = 0
+    erode_rank: int = 0
 
     def __post_init__(self):
         for f in fields(self):
@@ -309,7 +311,10 @@ class PipelineConfig:
     of a fixed-window configuration keeps it fixed; below it the host gives
     each window its length in ``[window_min_us, window_us]`` with its coefficients
     (``WindowCoeffs.window_us``), and tau's multiplier follows it: :meth:`time_mult_of`. The
-    widths (dt, the warp formats, tau's shift) are those of the longest window.)
+    widths (dt, the warp formats, tau's shift) are those of the longest window.);
+    ``per_window_rank`` (the opening's erosion rank comes with each window's coefficients,
+    ``WindowCoeffs.erode_rank`` in 1..15; ``erode_rank`` is then the rank of a set that gives
+    none and must be below 16: the chain's erosion is a rank erosion).
     """
 
     width: int
@@ -332,6 +337,7 @@ class PipelineConfig:
     name: str = "custom"
     warp_origin_us: int = 0
     window_min_us: int | None = None
+    per_window_rank: bool = False
 
     def __post_init__(self):
         _set = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -357,6 +363,12 @@ class PipelineConfig:
         morphology_stages(self.morphology)
         _set("support", _check_int("support", self.support, 0, 4))
         _set("erode_rank", _check_int("erode_rank", self.erode_rank, 1, 16))
+        if not isinstance(self.per_window_rank, bool):
+            raise ValueError(f"per_window_rank must be a bool, not {self.per_window_rank!r}")
+        if self.per_window_rank and (self.erode_rank == 16 or "erode" not in
+                                     morphology_stages(self.morphology)):
+            raise ValueError("per_window_rank needs an opening with a rank erosion "
+                             "(erode_rank below 16)")
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
         W, T = self.window_us, self.time_bits
         if self.time_shift is None:
@@ -458,6 +470,8 @@ class PipelineConfig:
               "warp_origin_us": int(params.warp_origin_us), "name": name}
         if w_min < w_max:
             kw["window_min_us"] = w_min    # ego-motion modes: per-window lengths
+        if params.has_modes and params.for_mode(True).erode_rank != params.erode_rank:
+            kw["per_window_rank"] = True   # and per-window erosion ranks
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)
@@ -555,6 +569,10 @@ class PipelineConfig:
     def mult_bits(self) -> int:
         """Width of tau's multiplier: that of the shortest window's, the largest."""
         return max(1, self.time_mult_of(self.window_min_us).bit_length())
+
+    def rank_of(self, coeffs: WindowCoeffs) -> int:
+        """The opening's erosion rank of the window ``coeffs`` belong to."""
+        return int(coeffs.erode_rank) or int(self.erode_rank)
 
     def window_of(self, coeffs: WindowCoeffs) -> int:
         """The length of the window ``coeffs`` belong to (``coeffs.window_us`` or ``W``)."""
@@ -693,6 +711,11 @@ class PipelineConfig:
         if not self.thr_min <= coeffs.thr_fx <= self.thr_max:
             raise ValueError(f"thr_fx must be in [{self.thr_min}, {self.thr_max}], "
                              f"not {coeffs.thr_fx!r}")
+        r = coeffs.erode_rank
+        if r and not ((self.per_window_rank and 1 <= r <= 15) or r == self.erode_rank):
+            what = ("in 1..15" if self.per_window_rank else
+                    f"0 or {self.erode_rank} (this configuration's rank is fixed)")
+            raise ValueError(f"erode_rank must be {what}, not {r!r}")
         w = coeffs.window_us
         if w and not self.window_min_us <= w <= self.window_us:
             what = (f"in [{self.window_min_us}, {self.window_us}]" if self.variable_windows

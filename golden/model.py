@@ -836,7 +836,12 @@ class GoldenPipeline:
         mean_fx, k_fx = self.mean_unit.compute(n_total, s_total, coeffs.thr_fx)
         count, tsum, score_mask = self.scanner.scan(self.accumulator, bank, k_fx)
         mask = score_mask
-        for stage in self.morphology:
+        stages = self.morphology
+        if cfg.per_window_rank:
+            # the opening's erosion at this window's rank (the last erosion of the chain)
+            last = max(n for n, s in enumerate(stages) if s.op == "erode")
+            stages = stages[:last] + (Erode4x4(cfg.rank_of(coeffs)),) + stages[last + 1:]
+        for stage in stages:
             mask = stage(mask)
         if not self.morphology:
             mask = score_mask.copy()

@@ -71,11 +71,12 @@ class AlgorithmParams:
       (ego-motion modes): the host decides each window's mode as it starts, from the
       IMU's mean rate over the ``motion_lookback_us`` before it (causal): from
       ``motion_switch_rad_s`` on the window is ``moving_window_us`` long and its threshold is
-      capped at ``moving_threshold_cap``; below, it is ``window_us`` long with the threshold of
-      ``window_threshold``. Everything else (score, morphology, support, binning, warp
-      reference) is shared: the hardware takes each window's length and threshold with its
-      coefficients and nothing else per window (:meth:`for_mode`; docs/evaluation.md,
-      "Ego-motion modes").
+      capped at ``moving_threshold_cap`` and its opening's erosion of rank
+      ``moving_erode_rank`` (None: ``erode_rank``); below, it is ``window_us`` long with the
+      threshold of ``window_threshold``. Everything else (score, morphology, support,
+      binning, warp reference) is shared: the hardware takes each window's length, threshold
+      and erosion rank with its coefficients and nothing else per window (:meth:`for_mode`;
+      docs/evaluation.md, "Ego-motion modes").
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
       halves the longest rotation an event is warped over, which keeps the hardware's one
@@ -104,6 +105,7 @@ class AlgorithmParams:
     flicker_filter_us: int | None = None
     moving_window_us: int | None = None
     moving_threshold_cap: float | None = None
+    moving_erode_rank: int | None = None
     motion_switch_rad_s: float = 0.04
     motion_lookback_us: int = 10_000
 
@@ -152,6 +154,14 @@ class AlgorithmParams:
             if math.gcd(int(self.window_us), mw) < 100:
                 raise ValueError(f"window_us {self.window_us} and moving_window_us {mw} must "
                                  f"share a grid of at least 100 us")
+        mr = self.moving_erode_rank
+        if mr is not None:
+            if isinstance(mr, bool) or not isinstance(mr, int) or not 1 <= mr <= 16:
+                raise ValueError(f"moving_erode_rank must be None or an integer in 1..16, not "
+                                 f"{mr!r}")
+            if mr != self.erode_rank and (mr == 16 or self.erode_rank == 16):
+                raise ValueError("ego-motion modes with two erosion ranks need both below 16 "
+                                 "(one rank erosion stage, its rank per window)")
         cap = self.moving_threshold_cap
         if cap is not None and not -1.0 <= float(cap) <= 1.0:
             raise ValueError(f"moving_threshold_cap must be None or in [-1, 1], not {cap!r}")
@@ -179,10 +189,12 @@ class AlgorithmParams:
         ``moving_threshold_cap`` (and no gate); both without the modes' own fields."""
         if not self.has_modes:
             return self
-        one = replace(self, moving_window_us=None, moving_threshold_cap=None)
+        one = replace(self, moving_window_us=None, moving_threshold_cap=None,
+                      moving_erode_rank=None)
         if moving:
             one = replace(one, window_us=int(self.moving_window_us),
-                          threshold_cap=self.moving_threshold_cap, gate_rad_s=None)
+                          threshold_cap=self.moving_threshold_cap, gate_rad_s=None,
+                          erode_rank=int(self.moving_erode_rank or self.erode_rank))
         return one
 
     @property
@@ -252,9 +264,10 @@ PROFILES: dict[str, AlgorithmParams] = {
     # which would turn the rotating background's scattered pixels into blobs); all
     # warped to the window start (one reference for two lengths).
     "modes": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
-                             morphology="open", erode_rank=12, support=1, eps=20.0,
+                             morphology="open", erode_rank=8, support=1, eps=20.0,
                              warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
-                             moving_window_us=20_000, moving_threshold_cap=0.15),
+                             moving_window_us=20_000, moving_threshold_cap=0.15,
+                             moving_erode_rank=12),
 }
 
 

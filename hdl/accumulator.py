@@ -298,6 +298,8 @@ class Accumulator(wiring.Component):
                 o.payload.out_of_frame.eq(c.out_of_frame),
                 o.payload.overflow.eq(c.overflow),
                 o.payload.thr_fx.eq(c.thr_fx),
+                *([o.payload.erode_rank.eq(c.erode_rank)] if self._config.per_window_rank
+                  else []),
                 o.payload.saturated.eq(sat),
                 o.payload.stalls.eq(stalls),
                 o.payload.n.eq(n_tot),

@@ -74,6 +74,8 @@ def coeff_word(config: PipelineConfig, coeffs: WindowCoeffs, t_bits: int = 32) -
     config.check_coeffs(coeffs)
     lay = layouts(config, t_bits)
     fields = {**{n: getattr(coeffs, n) for n in COEFF_NAMES}, "thr_fx": coeffs.thr_fx}
+    if config.per_window_rank:
+        fields["erode_rank"] = config.rank_of(coeffs)
     if config.variable_windows:
         w = config.window_of(coeffs)
         fields["len"] = (w | config.time_mult_of(w) << lay.window_len["time_mult"].offset)

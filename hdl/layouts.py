@@ -150,6 +150,9 @@ class Layouts:
             "invalid": unsigned(self.status_bits),
             "overflow": unsigned(self.status_bits),
         }
+        #: Per-window erosion ranks (``config.per_window_rank``): the rank travels from the
+        #: coefficient set through the CLOSE record and the window record to the morphology.
+        rank = {"erode_rank": unsigned(4)} if config.per_window_rank else {}
         self.clock_item = data.StructLayout({
             "kind": ItemKind,
             "data": data.UnionLayout({
@@ -173,6 +176,7 @@ class Layouts:
                     **close_common,
                     "out_of_frame": unsigned(self.status_bits),
                     "thr_fx": signed(self.thr_bits),
+                    **rank,
                 }),
             }),
         })
@@ -186,6 +190,7 @@ class Layouts:
             **{n: signed(self.coeff_bits[n]) for n in COEFF_NAMES},
             "thr_fx": signed(self.thr_bits),
             **({"len": self.window_len} if config.variable_windows else {}),
+            **rank,
         })
         self.window_info = data.StructLayout({
             "window": unsigned(self.status_bits),
@@ -195,6 +200,7 @@ class Layouts:
             "overflow": unsigned(self.status_bits),
             "stalls": unsigned(self.status_bits),
             "thr_fx": signed(self.thr_bits),
+            **rank,
             "n": unsigned(self.n_bits),
             "s": unsigned(self.s_bits),
             "mean_fx": unsigned(self.mean_bits),

@@ -75,12 +75,13 @@ def _skid_output(m: Module):
 class _MaskStage(wiring.Component):
     """A stage of whole ``width x height`` mask frames, one bit a transfer (both >= 2)."""
 
-    def __init__(self, width: int, height: int):
+    def __init__(self, width: int, height: int, ports: dict | None = None):
         self._width = check_int(self, "width", width, 2)
         self._height = check_int(self, "height", height, 2)
         super().__init__({
             "i_stream": In(stream.Signature(1)),
             "o_stream": Out(stream.Signature(1)),
+            **(ports or {}),
         })
 
     @property
@@ -112,8 +113,13 @@ class _Morph4x4(_MaskStage):
     def _hop(self, *bits):
         return self._op(*bits)
 
-    def _vop(self, *hs):
+    def _vop(self, *hs, flush=False):
         return self._op(*hs)
+
+    def _frames(self, m, first, last):
+        """Per-frame state: ``first`` / ``last`` are high on the clock a frame's first / last
+        input is taken. Returns the extra condition for taking a frame's first input."""
+        return 1
 
     @classmethod
     def _op(cls, *bits):
@@ -192,7 +198,6 @@ class _Morph4x4(_MaskStage):
         out_ok, finish = _skid_output(m)
 
         # --- horizontal stage -----------------------------------------------------------
-        in_last = r_last & c_last
         # An input's own h emission: none for (0, 0); h(r-1, W-1) for column 0; else h(r, c-1).
         in_emits = ~in_first
         in_h = Mux(c_in == 0, self._hop(sr[0], sr[1], sr[2], fill),
@@ -202,8 +207,10 @@ class _Morph4x4(_MaskStage):
         # so this never stalls; it keeps the one-output-a-clock invariant explicit.
         guard = fl & ~hr0
         take = Signal()
+        in_last = r_last & c_last
+        first_ok = self._frames(m, take & in_first, take & in_last)
         m.d.comb += [
-            i.ready.eq(out_ok & ~guard),
+            i.ready.eq(out_ok & ~guard & (~in_first | first_ok)),
             take.eq(i.valid & i.ready),
         ]
         # eof_h pending: its h is emitted this active cycle, and any input taken now is (0, 0)
@@ -259,7 +266,7 @@ class _Morph4x4(_MaskStage):
         with m.If(out_ok & fl):
             m.d.comb += [
                 v_emit.eq(1),
-                v_val.eq(self._vop(b0, b1, b2, hfill)),
+                v_val.eq(self._vop(b0, b1, b2, hfill, flush=True)),
             ]
             m.d.comb += fc_next.eq(fc_p1)
             with m.If(fc_last):
@@ -409,21 +416,27 @@ class RankErode4x4(_Morph4x4):
     twin: :func:`evcollide.golden.morphology.rank_erode4x4` (``k`` < 16; ``k = 16`` is
     :class:`Erode4x4`, whose border counts as set, as OpenCV's).
 
-    Parameters: ``width``, ``height`` (ints >= 2), ``k`` (1..15, fixed at elaboration). Same
-    interface and timing as :class:`Erode4x4`: the same separable structure, with ``h`` the
-    count of the row's four bits (3 bits, 0..4) instead of their AND, so the line buffer holds
-    9 bits a column, and the output the sum of the column's four counts compared with ``k``.
+    Parameters: ``width``, ``height`` (ints >= 2), ``k`` (1..15, fixed at elaboration; or
+    None: each frame's rank arrives on ``i_k``, a stream of 4-bit ranks in 1..15, one per frame
+    in frame order, taken with the frame's first pixel, which waits for it). Same interface and
+    timing as :class:`Erode4x4`: the same separable structure, with ``h`` the count of the
+    row's four bits (3 bits, 0..4) instead of their AND, so the line buffer holds 9 bits a
+    column, and the output the sum of the column's four counts compared with ``k``. With
+    ``i_k`` the frame's rank is kept in a register from its first pixel, and copied at its last
+    pixel for the flush of its last row, which runs while the next frame's first row (and
+    rank) come in.
     """
 
     _fill = 0
     _hbits = 3
 
-    def __init__(self, width: int, height: int, k: int):
-        self._k = check_int(self, "k", k, 1, 15)
-        super().__init__(width, height)
+    def __init__(self, width: int, height: int, k: int | None):
+        self._k = None if k is None else check_int(self, "k", k, 1, 15)
+        super().__init__(width, height,
+                         None if k is not None else {"i_k": In(stream.Signature(4))})
 
     @property
-    def k(self) -> int:
+    def k(self) -> int | None:
         return self._k
 
     @property
@@ -433,8 +446,21 @@ class RankErode4x4(_Morph4x4):
     def _hop(self, *bits):
         return sum((Value.cast(b).as_unsigned() for b in bits), Const(0, 3))
 
-    def _vop(self, *hs):
-        return sum((Value.cast(h).as_unsigned() for h in hs), Const(0, 5)) >= self._k
+    def _frames(self, m, first, last):
+        if self._k is not None:
+            return 1
+        self._k_cur = Signal(4, name="k_cur")
+        self._k_flush = Signal(4, name="k_flush")
+        m.d.comb += self.i_k.ready.eq(first)
+        with m.If(first):
+            m.d.sync += self._k_cur.eq(self.i_k.payload)
+        with m.If(last):
+            m.d.sync += self._k_flush.eq(self._k_cur)
+        return self.i_k.valid
+
+    def _vop(self, *hs, flush=False):
+        k = self._k if self._k is not None else (self._k_flush if flush else self._k_cur)
+        return sum((Value.cast(h).as_unsigned() for h in hs), Const(0, 5)) >= k
 
 
 class MorphologyChain(wiring.Component):
@@ -446,8 +472,10 @@ class MorphologyChain(wiring.Component):
     stages).
 
     Members: ``i_stream`` / ``o_stream`` (``stream.Signature(1)``, whole frames of
-    ``acc_width x acc_height`` in raster order). Throughput one pixel a clock; latency the sum
-    of the stages' (one row and two clocks each).
+    ``acc_width x acc_height`` in raster order); with ``config.per_window_rank`` also
+    ``i_rank`` (each frame's opening erosion rank, in frame order: the RankErode4x4's
+    ``i_k``). Throughput one pixel a clock; latency the sum of the stages' (one row and two
+    clocks each).
     """
 
     def __init__(self, config):
@@ -460,6 +488,7 @@ class MorphologyChain(wiring.Component):
         super().__init__({
             "i_stream": In(stream.Signature(1)),
             "o_stream": Out(stream.Signature(1)),
+            **({"i_rank": In(stream.Signature(4))} if config.per_window_rank else {}),
         })
 
     @property
@@ -470,9 +499,14 @@ class MorphologyChain(wiring.Component):
         m = Module()
         cfg = self._config
         src = wiring.flipped(self.i_stream)
+        last_erode = max(n for n, s in enumerate(self._stages) if s == "erode") \
+            if "erode" in self._stages else -1
         for n, (kind, rank) in enumerate(zip(self._stages, cfg.stage_ranks)):
             if kind == "support":
                 block = Support3x3(cfg.acc_width, cfg.acc_height, cfg.support)
+            elif kind == "erode" and cfg.per_window_rank and n == last_erode:
+                block = RankErode4x4(cfg.acc_width, cfg.acc_height, None)
+                wiring.connect(m, wiring.flipped(self.i_rank), block.i_k)
             elif kind == "erode" and rank < 16:
                 block = RankErode4x4(cfg.acc_width, cfg.acc_height, rank)
             else:

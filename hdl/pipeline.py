@@ -182,7 +182,22 @@ class EventPipeline(wiring.Component):
         wiring.connect(m, acc.o_info, mean.i_stream)
         wiring.connect(m, mean.o_stream, scanner.i_info)
         wiring.connect(m, scanner.scan, acc.scan)
-        wiring.connect(m, scanner.o_info, status_fifo.i_stream)
+        if cfg.per_window_rank:
+            # Each scanned window's erosion rank to the morphology chain, in frame order: a
+            # record passes to the status FIFO only when its rank (if it has a frame) fits.
+            m.submodules.rank_fifo = rank_fifo = StreamFIFO(4, 4)
+            so, si, ri = scanner.o_info, status_fifo.i_stream, rank_fifo.i_stream
+            scanned = ~so.payload.empty
+            m.d.comb += [
+                si.payload.eq(so.payload),
+                si.valid.eq(so.valid & (ri.ready | ~scanned)),
+                ri.payload.eq(so.payload.erode_rank),
+                ri.valid.eq(so.valid & scanned & si.ready),
+                so.ready.eq(si.ready & (ri.ready | ~scanned)),
+            ]
+            wiring.connect(m, rank_fifo.o_stream, morph.i_rank)
+        else:
+            wiring.connect(m, scanner.o_info, status_fifo.i_stream)
         wiring.connect(m, status_fifo.o_stream, out.i_info)
         wiring.connect(m, scanner.o_stream, morph.i_stream)
         wiring.connect(m, morph.o_stream, out.i_stream)

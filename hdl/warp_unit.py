@@ -357,6 +357,9 @@ class WarpUnit(wiring.Component):
                 hold.data.close.thr_fx.eq(Mux(cur, bufs[1].thr_fx, bufs[0].thr_fx)),
                 cur.eq(~cur),
             ]
+            if cfg.per_window_rank:
+                m.d.sync += hold.data.close.erode_rank.eq(
+                    Mux(cur, bufs[1].erode_rank, bufs[0].erode_rank))
 
         s0 = {
             "valid": Signal(name="in_valid"), "close": Signal(name="in_close"),

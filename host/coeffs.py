@@ -132,14 +132,21 @@ def quantise_coeffs(config: PipelineConfig, omega_cam, camera: Camera,
 def window_coeffs(config: PipelineConfig, params: AlgorithmParams, camera: Camera, omega_cam,
                   warp: str = "pinhole") -> WindowCoeffs:
     """One window's coefficients: the warp of ``omega_cam`` (``pinhole``; ``none``: all zero)
-    and ``thr_fx`` from ``params.window_threshold(|omega_cam|)`` (b + a |omega|)."""
+    and ``thr_fx`` from ``params.window_threshold(|omega_cam|)`` (b + a |omega|); on a
+    configuration with per-window lengths (ranks) also the window's length (its opening's
+    erosion rank) from ``params``, one mode's parameters (``AlgorithmParams.for_mode``)."""
     w = np.asarray(omega_cam, dtype=np.float64).reshape(3)
     thr = threshold_fx(config, params.window_threshold(float(np.linalg.norm(w))))
     if warp == "pinhole":
-        return quantise_coeffs(config, w, camera, thr)
-    if warp == "none":
-        return WindowCoeffs(thr_fx=thr)
-    raise ValueError(f"warp must be one of {', '.join(COEFF_WARPS)}, not {warp!r}")
+        c = quantise_coeffs(config, w, camera, thr)
+    elif warp == "none":
+        c = WindowCoeffs(thr_fx=thr)
+    else:
+        raise ValueError(f"warp must be one of {', '.join(COEFF_WARPS)}, not {warp!r}")
+    if config.variable_windows or config.per_window_rank:
+        c = replace(c, window_us=int(params.window_us) if config.variable_windows else 0,
+                    erode_rank=int(params.erode_rank) if config.per_window_rank else 0)
+    return c
 
 
 class CoeffSource:
@@ -214,5 +221,4 @@ class CoeffSource:
         w = self.omega(t_start_us, one.window_us)
         self.omegas[int(k)] = w
         self.modes[int(k)] = "rotating" if moving else "still"
-        c = window_coeffs(self.config, one, self.camera, w, self.warp)
-        return replace(c, window_us=int(one.window_us))
+        return window_coeffs(self.config, one, self.camera, w, self.warp)

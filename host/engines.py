@@ -66,24 +66,20 @@ class GoldenEngine:
             raise InputError(f"golden engine: {e}") from None
         self.pipeline = GoldenPipeline(self.config)
 
-    def coeffs(self, omega_cam: np.ndarray, params: AlgorithmParams | None = None,
-               window_us: int = 0):
-        """The window's coefficient set; ``params`` (default the engine's) gives its threshold,
-        ``window_us`` its length (0: the configuration's; per-window lengths otherwise)."""
-        from dataclasses import replace
+    def coeffs(self, omega_cam: np.ndarray, params: AlgorithmParams | None = None):
+        """The window's coefficient set; ``params`` (default the engine's; with ego-motion
+        modes the window's mode, ``AlgorithmParams.for_mode``) gives its threshold and, on a
+        configuration with per-window lengths and ranks, its length and erosion rank."""
         from evcollide.host.coeffs import window_coeffs
-        c = window_coeffs(self.config, params or self.params, self.camera, omega_cam,
-                          self.warp)
-        return replace(c, window_us=int(window_us)) if window_us else c
+        return window_coeffs(self.config, params or self.params, self.camera, omega_cam,
+                             self.warp)
 
     def process(self, win: Window, omega_cam: np.ndarray, *, t_origin_us: int = 0,
                 omega_seed: np.ndarray | None = None, params: AlgorithmParams | None = None):
-        """One window; on an engine with per-window lengths the window's own length
-        (``win.t_end_us - win.t_start_us``) and ``params``' threshold."""
+        """One window, with ``params``' threshold (and length and rank: :meth:`coeffs`)."""
         from evcollide.host.pipeline import WindowOutput
-        length = win.t_end_us - win.t_start_us if self.config.variable_windows else 0
         g = self.pipeline.process_window(win.events, win.index, win.t_start_us,
-                                         self.coeffs(omega_cam, params, length))
+                                         self.coeffs(omega_cam, params))
         st = g.status
         return WindowOutput(
             index=win.index, t_start_us=win.t_start_us, t_end_us=win.t_end_us,

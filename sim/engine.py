@@ -75,16 +75,11 @@ class RtlEngine:
         self._words_session = None
         self._prev_close = -1
 
-    def coeffs(self, omega_cam: np.ndarray, params: AlgorithmParams | None = None,
-               window_us: int = 0):
-        """The window's coefficient set (as :meth:`evcollide.host.engines.GoldenEngine.coeffs`:
-        ``params``' threshold, ``window_us`` its length on a configuration with per-window
-        lengths)."""
-        from dataclasses import replace
+    def coeffs(self, omega_cam: np.ndarray, params: AlgorithmParams | None = None):
+        """The window's coefficient set (as :meth:`evcollide.host.engines.GoldenEngine.coeffs`)."""
         from evcollide.host.coeffs import window_coeffs
-        c = window_coeffs(self.config, params or self.params, self.camera, omega_cam,
-                          self.warp)
-        return replace(c, window_us=int(window_us)) if window_us else c
+        return window_coeffs(self.config, params or self.params, self.camera, omega_cam,
+                             self.warp)
 
     def _start(self):
         from .session import RtlSession
@@ -110,7 +105,6 @@ class RtlEngine:
     def process(self, win, omega_cam: np.ndarray, *, t_origin_us: int = 0,
                 omega_seed: np.ndarray | None = None, params: AlgorithmParams | None = None):
         from evcollide.host.pipeline import WindowOutput
-        length = win.t_end_us - win.t_start_us if self.config.variable_windows else 0
         if self._session is None or win.index == 0:
             self._start()
         s = self._session
@@ -118,8 +112,7 @@ class RtlEngine:
             raise InputError(f"rtl engine: windows must come in order, expected window "
                              f"{s.fed}, not {win.index}")
         try:
-            s.feed(win.index, win.t_start_us, win.events,
-                   self.coeffs(omega_cam, params, length))
+            s.feed(win.index, win.t_start_us, win.events, self.coeffs(omega_cam, params))
             (r,) = s.collect(win.index + 1)
         except ValueError as e:
             raise InputError(f"rtl engine: window {win.index}: {e}") from None

@@ -244,12 +244,15 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     assert (still.window_us, rot.window_us) == (50_000, 20_000)
     assert still.window_threshold(0.0) == -1.0 and still.window_threshold(0.05) >= 1.0
     assert rot.window_threshold(0.0) == -1.0 and rot.window_threshold(3.0) == 0.15
-    for one in (still, rot):       # the mask chain is shared: the hardware switches none of it
-        assert (one.morphology, one.erode_rank, one.support, one.warp_origin_us) == (
-            "open", 12, 1, 0)
+    for one in (still, rot):       # the chain is shared: only the erosion's rank switches
+        assert (one.morphology, one.support, one.warp_origin_us) == ("open", 1, 0)
+    assert (still.erode_rank, rot.erode_rank) == (8, 12)
     cfg = PipelineConfig.from_params(p, (240, 180))
-    assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 12)
-    assert cfg.variable_windows and profile("default").window_lengths == (50_000, 50_000)
+    assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 8)
+    assert cfg.variable_windows and cfg.per_window_rank
+    assert profile("default").window_lengths == (50_000, 50_000)
+    assert not PipelineConfig.from_params(p.replace(moving_erode_rank=8), (240, 180)
+                                          ).per_window_rank
 
 
 @pytest.mark.parametrize("kw, message", [
@@ -258,6 +261,8 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     (dict(moving_window_us=20_050, window_us=50_000), "must share a grid of at least 100 us"),
     (dict(moving_threshold_cap=2.0), "moving_threshold_cap must be None or in [-1, 1]"),
     (dict(motion_switch_rad_s=-1.0), "motion_switch_rad_s must be a rate >= 0"),
+    (dict(moving_erode_rank=12), "two erosion ranks need both below 16"),
+    (dict(moving_erode_rank=17), "moving_erode_rank must be None or an integer in 1..16"),
 ])
 def test_modes_parameters_are_checked(kw, message):
     with pytest.raises(ValueError, match=re.escape(message)):

@@ -155,3 +155,34 @@ def test_rank_erosion_on_a_sparse_band():
     outs, _, _ = run_frames("rank12", [band], width, height)
     check_equal("rank12", [band], outs)
     assert outs[0][5:7, 6:20].any() and not erode4x4(band).any()
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_rank_erosion_takes_each_frames_rank(paced):
+    # ranks on i_k, one per frame: back-to-back frames (the last row of one flushed while the
+    # next frame's first row and rank come in) each eroded at its own rank
+    width, height = 7, 5
+    rng = np.random.default_rng(3)
+    ranks = [12, 3, 15, 1, 8, 12, 6]
+    frames = [rng.random((height, width)) < d for d in (0.8, 0.3, 0.9, 0.1, 0.6, 0.95, 0.5)]
+    dut = RankErode4x4(width, height, None)
+    src = Pacing(0.3, 3, 1) if paced else None
+    snk = Pacing(0.4, 9, 2) if paced else None
+
+    async def producer(ctx):
+        for f in frames:
+            await stream_send(ctx, dut.i_stream, [int(b) for b in f.ravel()], src)
+
+    async def ranker(ctx):
+        await stream_send(ctx, dut.i_k, ranks, Pacing(0.5, 20, 4) if paced else None)
+
+    got = {}
+
+    async def consumer(ctx):
+        got["t"] = await stream_collect(ctx, dut.o_stream, count=width * height * len(frames),
+                                        pacing=snk)
+
+    run_simulation(dut, [producer, ranker, consumer], max_cycles=20_000, name="rank_ik")
+    outs = np.array(got["t"].payloads, dtype=bool).reshape(len(frames), height, width)
+    for n, (f, k, o) in enumerate(zip(frames, ranks, outs)):
+        assert np.array_equal(o, rank_erode4x4(f, k)), f"frame {n} at rank {k}"

@@ -247,11 +247,13 @@ def test_reset_mid_window_restarts_clean():
 LENGTHS = (2000, 700, 1300, 700, 700, 2000, 1000, 1999, 700)
 
 
-def length_source(cfg, seed, lengths=LENGTHS, thr=0.1):
-    """coeff_source's sets with the window lengths of ``lengths`` in turn."""
+def length_source(cfg, seed, lengths=LENGTHS, thr=0.1, ranks=None):
+    """coeff_source's sets with the window lengths of ``lengths`` in turn (and the erosion
+    ranks of ``ranks``)."""
     from dataclasses import replace
     base = coeff_source(cfg, seed, thr=thr)
-    return lambda k, t: replace(base(k, t), window_us=lengths[k % len(lengths)])
+    return lambda k, t: replace(base(k, t), window_us=lengths[k % len(lengths)],
+                                erode_rank=ranks[k % len(ranks)] if ranks else 0)
 
 
 VAR_CFG = dict(width=16, height=12, window_us=2000, window_min_us=700, score="time_or_count",
@@ -301,3 +303,19 @@ def test_per_window_lengths_are_checked():
     assert fixed.replace(window_us=3000).window_min_us == 3000
     with pytest.raises(ValueError, match=r"warp_origin_us must be <= 699"):
         PipelineConfig(**{**VAR_CFG, "warp_origin_us": 1000})
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_per_window_lengths_and_ranks_match_golden(paced):
+    # the modes' rotating windows erode 12 of 16, the still ones 8: each set carries its
+    # window's rank, which reaches the chain's rank erosion with the window's frame
+    cfg = PipelineConfig(**{**VAR_CFG, "erode_rank": 8, "per_window_rank": True})
+    ev = synthetic_events(cfg, 6, 60, seed=8, blob=6)
+    coeffs = length_source(cfg, 9, ranks=(8, 12, 5, 15, 1, 10))
+    kw = dict(src=Pacing(0.2, 4, 1), snk=Pacing(0.1, 20, 2), csrc=Pacing(0.3, 60, 3)) \
+        if paced else {}
+    res = simulate_pipeline(cfg, ev, coeffs, name=f"pipeline_ranks_{paced}", **kw)
+    exp = expected_windows(cfg, ev, coeffs)
+    compare(res, exp, "per-window ranks")
+    assert len({coeffs(k, 0).erode_rank for k in range(len(exp))}) >= 5
+    assert sum(len(e.pixels) for e in exp) > 0
