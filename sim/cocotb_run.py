@@ -189,7 +189,14 @@ _BINNED = {"width": 32, "height": 24, "binning": 2, "window_us": 4000,
            "morphology": "close_open", "support": 1, "time_bits": 9, "count_bits": 3}
 _WARP = {"width": 31, "height": 23, "binning": 2, "window_us": 2000}
 _D240 = {"preset": "davis240", "morphology": "close_open", "support": 1}
+#: The modes profile's hardware on a small frame: per-window lengths (800 to 2000 us) and
+#: per-window ranks of the opening's rank erosion, after the support filter.
+_MODES = {"width": 16, "height": 12, "window_us": 2000, "window_min_us": 800,
+          "morphology": "open", "erode_rank": 8, "per_window_rank": True, "support": 1}
 COCOTB_CASES = {
+    # ego-motion modes: each window's length and erosion rank from its coefficient set
+    "top_16x12_modes": (_top(_MODES), "evcollide.sim.tb_pipeline", {"config": _MODES},
+                        r".*test_random.*"),
     # every stimulus, every pacing, on a 16 x 12 frame (one 4x4 opening)
     "top_16x12_open": (_top(_SMALL), "evcollide.sim.tb_pipeline",
                        {"config": _SMALL, "scene_windows": 8, "scene_pixels": False},

@@ -21,6 +21,8 @@ streams are sorted EVENT_DTYPE arrays whose first event opens window 0 at ``t0``
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from evcollide.golden.config import PipelineConfig, WindowCoeffs
@@ -196,7 +198,9 @@ def config_camera(config: PipelineConfig, f_scale: float = 0.9) -> Camera:
 class CoeffPlan:
     """Per-window coefficients (see the module docstring): ``mix`` weights of ``zero``,
     ``real`` (uniform rates up to ``rate`` rad/s per axis) and ``extreme`` windows; ``thr``:
-    threshold fractions drawn uniformly from the pair. ``plan(k)`` is cached, so any caller
+    threshold fractions drawn uniformly from the pair. On a configuration with per-window
+    lengths (ranks) each set also draws its window's length, uniform in ``[window_min_us,
+    window_us]`` (its erosion rank, uniform in 1..15). ``plan(k)`` is cached, so any caller
     sees the same set for window ``k``."""
 
     def __init__(self, config: PipelineConfig, seed: int, *, rate: float = 20.0,
@@ -226,6 +230,12 @@ class CoeffPlan:
             else:
                 c = self._q(self.config, self._rng.uniform(-self.rate, self.rate, 3),
                             self._cam, thr)
+            cfg = self.config
+            if cfg.variable_windows:
+                c = replace(c, window_us=int(self._rng.integers(cfg.window_min_us,
+                                                                cfg.window_us + 1)))
+            if cfg.per_window_rank:
+                c = replace(c, erode_rank=int(self._rng.integers(1, 16)))
             self._cache[n] = c
             self.kinds[n] = kind
         return self._cache[k]

@@ -44,7 +44,13 @@ def _fields(layout, raw: int, names) -> dict:
 def decode_coeffs(config: PipelineConfig, raw: int, t_bits: int = 32) -> WindowCoeffs:
     """The :class:`WindowCoeffs` of a raw ``coeffs`` payload."""
     lay = layouts(config, t_bits)
-    return WindowCoeffs(**_fields(lay.coeffs, raw, (*COEFF_NAMES, "thr_fx")))
+    names = (*COEFF_NAMES, "thr_fx") + (("erode_rank",) if config.per_window_rank else ())
+    f = _fields(lay.coeffs, raw, names)
+    if config.variable_windows:
+        ln = lay.coeffs["len"]
+        f["window_us"] = ((int(raw) >> ln.offset) & ((1 << ln.width) - 1)) & (
+            (1 << lay.window_len["window_us"].width) - 1)
+    return WindowCoeffs(**f)
 
 
 class PipelineModel:
@@ -63,6 +69,9 @@ class PipelineModel:
         self._t_last: int | None = None    # unwrapped time of the last item
         self._raw_last = 0
         self.window = 0                    # open window
+        self._t_open: int | None = None    # its start (unwrapped)
+        self._starts: list[int] = []       # start of every window closed
+        self._waiting: list[tuple] = []    # items not yet placed in a window
         self._events: list[tuple] = []     # (t, x, y, p) of the open window
         self._closed: list[list[tuple]] = []  # closed windows not yet predicted
         self.coeffs: list[WindowCoeffs] = []
@@ -85,19 +94,44 @@ class PipelineModel:
             if not is_event:
                 return  # ticks before the first event are ignored
             self.origin = t
+            self._t_open = t
         self._t_last = t
-        W = self.config.window_us
-        while t - (self.origin + self.window * W) >= W:
-            self._closed.append(self._events)
-            self._events = []
-            self.window += 1
-        if is_event:
-            self._events.append((t, f["x"], f["y"], f["p"]))
+        self._waiting.append((t, is_event, f["x"], f["y"], f["p"]))
+        self._place()
         self._predict()
+
+    def _place(self) -> None:
+        """Cut the items seen so far into windows. The open window closes at its length: the
+        configuration's, or (per-window lengths) its coefficient set's. Items enter the
+        pipeline's input FIFO before their window's set may have, so an item that needs a
+        length not seen yet waits here (the RTL's WindowClock waits for it too)."""
+        cfg = self.config
+        while self._waiting:
+            t, is_event, x, y, p = self._waiting[0]
+            while True:
+                if cfg.variable_windows:
+                    if t - self._t_open < cfg.window_min_us:
+                        break          # inside the open window whatever its length
+                    if self.window >= len(self.coeffs):
+                        return         # its window's length is not known yet
+                    length = cfg.window_of(self.coeffs[self.window])
+                else:
+                    length = cfg.window_us
+                if t - self._t_open < length:
+                    break
+                self._closed.append(self._events)
+                self._starts.append(self._t_open)
+                self._events = []
+                self._t_open += length
+                self.window += 1
+            if is_event:
+                self._events.append((t, x, y, p))
+            self._waiting.pop(0)
 
     def on_coeff(self, word: int, clock: int = 0) -> None:
         """One ``coeffs`` transfer (window order)."""
         self.coeffs.append(decode_coeffs(self.config, word, self.t_bits))
+        self._place()
         self._predict()
 
     # ---- predictions ---------------------------------------------------------------------------
@@ -116,7 +150,7 @@ class PipelineModel:
             a = np.array(evs, dtype=np.int64)
             ev["t"], ev["x"], ev["y"], ev["p"] = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
         bad = (ev["x"] >= cfg.width) | (ev["y"] >= cfg.height)
-        t_start = self.origin + k * cfg.window_us
+        t_start = self._starts[k]
         g = self.golden.process_window(ev[~bad], k, t_start, coeffs)
         s = g.status
         status = {name: getattr(s, name) for _, name in STATUS_WORDS if name is not None}

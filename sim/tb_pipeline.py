@@ -118,12 +118,16 @@ class PipelineBench:
         end of the last window and one coefficient set per window (``coeffs(k)``). Returns
         the number of windows."""
         cfg = self.config
-        W = cfg.window_us
         t0 = int(events["t"][0]) if t0 is None else int(t0)
-        n = int((int(events["t"][-1]) - t0) // W) + 1 if n_windows is None else n_windows
-        self.coeffs.send(coeff_word(cfg, coeffs(k) if callable(coeffs) else coeffs)
-                         for k in range(n))
-        self.events.send(event_words(cfg, events) + [tick_word(cfg, t0 + n * W)])
+        # windows to the last event's (or n_windows), each as long as its set says
+        sets, t_end, t_last = [], t0, int(events["t"][-1])
+        while (t_end <= t_last) if n_windows is None else len(sets) < n_windows:
+            c = coeffs(len(sets)) if callable(coeffs) else coeffs
+            sets.append(c)
+            t_end += cfg.window_of(c)
+        n = len(sets)
+        self.coeffs.send(coeff_word(cfg, c) for c in sets)
+        self.events.send(event_words(cfg, events) + [tick_word(cfg, t_end)])
         self.windows_sent += n
         return n
 
