@@ -86,6 +86,9 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g = p.add_argument_group("algorithm")
     g.add_argument("--profile", default="default", help=f"one of {', '.join(PROFILES)}")
     g.add_argument("--window-ms", type=float, default=None, help="window length (10 ms)")
+    g.add_argument("--moving-window-ms", type=float, default=None,
+                   help="a profile with ego-motion modes (modes): the rotating windows' length "
+                        "(20 ms); --window-ms sets the still ones'")
     g.add_argument("--threshold-ms", type=float, default=None,
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,
@@ -184,14 +187,31 @@ def _params(args):
         raise InputError.option("--binning", f"must be 1, 2, 4 or 8, not {args.binning}")
     if args.count_min is not None and args.count_min < 1:
         raise InputError.option("--count-min", f"must be >= 1, not {args.count_min}")
+    moving_us = None
+    if getattr(args, "moving_window_ms", None) is not None:
+        if not base.has_modes:
+            raise InputError.option("--moving-window-ms", f"needs a profile with ego-motion "
+                                    f"modes (modes), not {args.profile}")
+        moving_us = int(round(_positive("--moving-window-ms", args.moving_window_ms) * 1000))
+        if moving_us < 100 or moving_us > 10_000_000:
+            raise InputError.option("--moving-window-ms", f"must be in 0.1..10000, not "
+                                    f"{args.moving_window_ms}")
     rank = getattr(args, "erode_rank", None)
     if rank is not None and not 1 <= rank <= 16:
         raise InputError.option("--erode-rank", f"must be in 1..16, not {rank}")
     support = support_option(args)
-    params = profile(args.profile, window_us=window_us, threshold=threshold,
-                     adaptive_a=args.adaptive_a, score=args.score, count_min=args.count_min,
-                     morphology=args.morphology, binning=args.binning, support=support,
-                     erode_rank=rank)
+    try:
+        params = profile(args.profile, window_us=window_us, threshold=threshold,
+                         adaptive_a=args.adaptive_a, score=args.score,
+                         count_min=args.count_min, morphology=args.morphology,
+                         binning=args.binning, support=support, erode_rank=rank)
+    except ValueError as e:   # a combination the profile's own checks refuse
+        raise InputError.option("--profile", f"{args.profile}: {e}") from None
+    if moving_us is not None:
+        try:
+            params = params.replace(moving_window_us=moving_us)
+        except ValueError as e:
+            raise InputError.option("--moving-window-ms", str(e)) from None
     for option, field, ok, what, kind in (
             ("--flicker-lock", "flicker_lock", lambda v: 0.0 < v <= 1.0,
              "a number in (0, 1] or none", float),

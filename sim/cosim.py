@@ -371,9 +371,14 @@ def run_cosim(args) -> int:
     stats = WindowStats()
     src = frame_checked(rec.chunks(), cam.width, cam.height, rec.where)
     windows, coeffs, filtered = [], [], []
-    for n, win in enumerate(iter_windows(src, params.window_us, source=str(rec.path),
-                                         origin_kind=rec.origin_kind, where=rec.where,
-                                         stats=stats)):
+    from evcollide.host.adaptive import iter_profile_windows, profile_quantum_us
+    wins = iter_windows(src, profile_quantum_us(params) if params.has_modes else
+                        params.window_us, source=str(rec.path), origin_kind=rec.origin_kind,
+                        where=rec.where, stats=stats)
+    # ego-motion modes: each window in its mode (its length, threshold and rank), as detect
+    moded = iter_profile_windows(wins, params, omega.camera_omega) if params.has_modes \
+        else ((w, None) for w in wins)
+    for n, (win, moving) in enumerate(moded):
         if args.max_windows is not None and n >= args.max_windows:
             break
         removed = 0
@@ -383,7 +388,8 @@ def run_cosim(args) -> int:
             win = Window(win.index, win.t_start_us, win.t_end_us, kept)
         filtered.append(removed)
         windows.append(win)
-        coeffs.append(window_coeffs(config, params, cam,
+        coeffs.append(window_coeffs(config, params if moving is None else
+                                    params.for_mode(moving), cam,
                                     omega.camera_omega(win.t_start_us, win.t_end_us),
                                     args.warp))
     if not windows:

@@ -152,3 +152,33 @@ def test_detect_engine_rtl_equals_golden(recording, tmp_path, capsys, extra):
         zr = np.load(tmp_path / "rtl" / f"window_{k:05d}.npz")
         for name in ("count", "time_sum", "score_mask", "mask"):
             assert np.array_equal(zg[name], zr[name]), f"window {k} {name}"
+
+
+def test_cosim_and_detect_run_the_modes_profile(recording, tmp_path, capsys):
+    # ego-motion modes through the RTL: the IMU still for the first 12 ms, then a yaw, so the
+    # windows are 2 ms (still) then 1 ms (rotating), each with its length and rank in its set
+    imu = tmp_path / "imu.txt"
+    t = np.arange(0, 40_000, 250)
+    rate = np.where(t < 1000 + 12_000, 0.0, 1.5)
+    np.savetxt(imu, np.stack([t, np.zeros_like(t), rate, np.zeros_like(t)], 1), fmt="%g")
+    opts = ["--profile", "modes", "--window-ms", "2", "--moving-window-ms", "1",
+            "--frame", "32x24", "--intrinsics", "28,28,15.5,11.5", "--imu", str(imu),
+            "--no-binning-auto", "--no-support-auto", "--flicker-filter", "none",
+            "--gyro-bias", "none"]
+    out = tmp_path / "cosim.json"
+    rc = main(["cosim", str(recording), *opts, "--json", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr()
+    doc = json.loads(out.read_text())
+    assert doc["identical"] is True, doc["runs"]
+    outs = {}
+    for engine in ("golden", "rtl"):
+        o = tmp_path / f"d_{engine}.json"
+        assert main(["detect", str(recording), *opts, "--engine", engine, "--json", str(o),
+                     "--quiet"]) == 0, capsys.readouterr().err
+        outs[engine] = json.loads(o.read_text())["windows"]
+    g, r = outs["golden"], outs["rtl"]
+    lengths = [w["t_end_us"] - w["t_start_us"] for w in g]
+    assert 2000 in lengths and 1000 in lengths, lengths
+    assert len(doc["windows"]) == len(g) == len(r)
+    for a, b in zip(g, r):
+        assert a["detections"] == b["detections"] and a["mask_pixels"] == b["mask_pixels"]
