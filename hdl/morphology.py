@@ -116,6 +116,31 @@ class _Morph4x4(_MaskStage):
     def _vop(self, *hs, flush=False):
         return self._op(*hs)
 
+    # The line buffer word of a column: by default the three previous h samples (rows r-1,
+    # r-2, r-3 in fields 0, 1, 2); a subclass may keep something else (RankErode4x4: their
+    # prefix sums), through these hooks.
+    @property
+    def _lb_widths(self) -> tuple[int, int, int]:
+        return (self._hbits,) * 3
+
+    def _lb_fields(self, word):
+        a, b, _ = self._lb_widths
+        return word[:a], word[a:a + b], word[a + b:]
+
+    def _lb_first(self, h):
+        """The word written for h of row 0 (rows above the frame are ``_hfill``)."""
+        hf = Const(self._hfill, self._hbits)
+        return Cat(h, hf, hf)
+
+    def _lb_next(self, fields, h):
+        """The word written for h of a later row, from the column's word read."""
+        return Cat(h, fields[0], fields[1])
+
+    def _lb_out(self, fields, h, flush=False):
+        """The output bit from the column's word read and the h of the row below (``_hfill``
+        while flushing the frame's last row)."""
+        return self._vop(fields[0], fields[1], fields[2], h, flush=flush)
+
     def _frames(self, m, first, last):
         """Per-frame state: ``first`` / ``last`` are high on the clock a frame's first / last
         input is taken. Returns the extra condition for taking a frame's first input."""
@@ -142,8 +167,8 @@ class _Morph4x4(_MaskStage):
         # a column's read-modify-write (read h rows r-1..r-3, write r..r-2) needs; the flush
         # column is never the column written (the flush stays ahead of the next frame's row-0
         # writes), and no_rw_check spares synthesis any collision logic (see hdl/bank.py).
-        m.submodules.lb = lb = Memory(shape=3 * HB, depth=W, init=[],
-                                      attrs={"no_rw_check": 1})
+        LB = sum(self._lb_widths)
+        m.submodules.lb = lb = Memory(shape=LB, depth=W, init=[], attrs={"no_rw_check": 1})
         wr = lb.write_port()
         rd = lb.read_port(domain="comb")
         # Rows wider than REGISTERED_FROM columns (the LUT RAM then spans more than 16
@@ -159,8 +184,7 @@ class _Morph4x4(_MaskStage):
         registered = W > self.REGISTERED_FROM
         # ``w``: what the stage writes this clock (the port itself, or its register)
         if registered:
-            w = Signal(data.StructLayout({"addr": range(W), "data": 3 * HB, "en": 1}),
-                       name="wq")
+            w = Signal(data.StructLayout({"addr": range(W), "data": LB, "en": 1}), name="wq")
             m.d.sync += [wr.addr.eq(w.addr), wr.data.eq(w.data), wr.en.eq(w.en)]
         else:
             w = wr
@@ -239,7 +263,7 @@ class _Morph4x4(_MaskStage):
         m.d.sync += eof_h.eq(eof_next)
 
         # --- vertical stage -------------------------------------------------------------
-        b0, b1, b2 = rd.data[0:HB], rd.data[HB:2 * HB], rd.data[2 * HB:3 * HB]
+        words = self._lb_fields(rd.data)
         hc_next = Signal.like(hc)
         hr_next = Signal.like(hr)
         fl_next = Signal()
@@ -254,19 +278,19 @@ class _Morph4x4(_MaskStage):
                 m.d.comb += hr_next.eq(Mux(hr == H - 1, 0, hr + 1))
             m.d.comb += [w.addr.eq(hc), w.en.eq(1)]
             with m.If(hr0):
-                m.d.comb += w.data.eq(Cat(h_val, hfill, hfill))
+                m.d.comb += w.data.eq(self._lb_first(h_val))
             with m.Else():
                 m.d.comb += [
-                    w.data.eq(Cat(h_val, b0, b1)),
+                    w.data.eq(self._lb_next(words, h_val)),
                     v_emit.eq(1),
-                    v_val.eq(self._vop(b0, b1, b2, h_val)),
+                    v_val.eq(self._lb_out(words, h_val)),
                 ]
             with m.If(eof_h):
                 m.d.comb += [fl_next.eq(1), fc_next.eq(0)]
         with m.If(out_ok & fl):
             m.d.comb += [
                 v_emit.eq(1),
-                v_val.eq(self._vop(b0, b1, b2, hfill, flush=True)),
+                v_val.eq(self._lb_out(words, hfill, flush=True)),
             ]
             m.d.comb += fc_next.eq(fc_p1)
             with m.If(fc_last):
@@ -420,8 +444,9 @@ class RankErode4x4(_Morph4x4):
     None: each frame's rank arrives on ``i_k``, a stream of 4-bit ranks in 1..15, one per frame
     in frame order, taken with the frame's first pixel, which waits for it). Same interface and
     timing as :class:`Erode4x4`: the same separable structure, with ``h`` the count of the
-    row's four bits (3 bits, 0..4) instead of their AND, so the line buffer holds 9 bits a
-    column, and the output the sum of the column's four counts compared with ``k``. With
+    row's four bits (3 bits, 0..4) instead of their AND; the line buffer holds, per column,
+    the prefix sums of the three counts above (3 + 4 + 4 bits), and the output is the last
+    prefix sum plus the row's own count compared with ``k``. With
     ``i_k`` the frame's rank is kept in a register from its first pixel, and copied at its last
     pixel for the flush of its last row, which runs while the next frame's first row (and
     rank) come in.
@@ -458,9 +483,27 @@ class RankErode4x4(_Morph4x4):
             m.d.sync += self._k_flush.eq(self._k_cur)
         return self.i_k.valid
 
-    def _vop(self, *hs, flush=False):
+    # The line buffer keeps, per column, the prefix sums of the h samples above: s1 = h(r-1),
+    # s2 = h(r-1) + h(r-2), s3 = h(r-1) + h(r-2) + h(r-3) (3, 4 and 4 bits), so the output
+    # after the LUT RAM's read is one 4-bit add and a compare (s3 + h(r) >= k), not three adds:
+    # the read-to-output path was the critical path of the first modes build (66 MHz).
+    @property
+    def _lb_widths(self) -> tuple[int, int, int]:
+        return (3, 4, 4)
+
+    def _lb_first(self, h):
+        h = Value.cast(h).as_unsigned()
+        z = Cat(h, Const(0, 1))            # h zero-extended to 4 bits (rows above: 0)
+        return Cat(h, z, z)
+
+    def _lb_next(self, fields, h):
+        s1, s2, _ = fields
+        h = Value.cast(h).as_unsigned()
+        return Cat(h, (h + s1)[:4], (h + s2)[:4])
+
+    def _lb_out(self, fields, h, flush=False):
         k = self._k if self._k is not None else (self._k_flush if flush else self._k_cur)
-        return sum((Value.cast(h).as_unsigned() for h in hs), Const(0, 5)) >= k
+        return (fields[2] + Value.cast(h).as_unsigned()) >= k
 
 
 class MorphologyChain(wiring.Component):
