@@ -213,8 +213,7 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
     flicker_only = (isinstance(filt, EventFilter) and filt.flicker is not None
                     and filt.activity is None and filt.polarity is None)
     if (cfg.engine == "rtl" and chunks is None and (filt is None or flicker_only)
-            and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")
-            and not params.has_modes):
+            and getattr(rec, "format", None) == "evt3" and hasattr(rec, "words")):
         if flicker_only:
             stats.extra["flicker_filter"] = ("not applied: --engine rtl decodes the RAW EVT "
                                              "3.0 words itself, as the board does")

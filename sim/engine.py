@@ -145,10 +145,24 @@ class RtlEngine:
             except ToolchainError as e:
                 raise InputError(f"rtl engine: {e}".splitlines()[0]) from None
         omegas = {}
+        params = self.params
+        if params.has_modes:
+            # ego-motion modes: each window's mode from the IMU before it (as the event path's
+            # host.adaptive.iter_profile_windows), which gives its length, then its rate
+            from evcollide.host.adaptive import MotionModes
+            modes = MotionModes(params.for_mode(True), float(params.motion_switch_rad_s),
+                                lookback_us=int(params.motion_lookback_us))
+        origin = []
 
         def coeffs_for(k, t_start, t_end):
+            one = None
+            if params.has_modes:
+                if not origin:
+                    origin.append(int(t_start))
+                one = params.for_mode(modes.is_moving(omega_for, t_start, origin[0]))
+                t_end = int(t_start) + int(one.window_us)
             omegas[k] = np.asarray(omega_for(t_start, t_end), dtype=np.float64)
-            return self.coeffs(omegas[k])
+            return self.coeffs(omegas[k], one)
 
         prev_close = -1
         it = self._words_session.windows(blocks, coeffs_for, max_windows=max_windows)

@@ -218,8 +218,11 @@ class Evt3Session(RtlSession):
                 ) -> Iterator[Evt3Window]:
         """Run the word stream ``blocks`` (uint16 arrays in stream order, any split) from a
         reset, yielding each window as it finishes (see the module docstring).
-        ``coeffs_for(k, t_start_us, t_end_us)``: window k's coefficient set; ``max_windows``:
-        stop after that many. RuntimeError if the RTL does not finish a window within
+        ``coeffs_for(k, t_start_us, t_end_us)``: window k's coefficient set (``t_end_us`` its
+        end at the configuration's window length; on a configuration with per-window lengths
+        the set's own length, ``config.window_of``, places the window's end and the next
+        window's start, so ``coeffs_for`` must not depend on ``t_end_us`` there);
+        ``max_windows``: stop after that many. RuntimeError if the RTL does not finish a window within
         ``max_cycles`` clocks."""
         self.reset()
         cfg = self.config
@@ -252,6 +255,7 @@ class Evt3Session(RtlSession):
 
         origin = None
         k = 0
+        t_next = None
         while max_windows is None or k < max_windows:
             while origin is None:
                 is_ev = np.flatnonzero(items["kind"] == ITEM_EVENT)
@@ -261,12 +265,16 @@ class Evt3Session(RtlSession):
                     return
                 else:
                     pull()
-            t_start, t_end = origin + k * W, origin + (k + 1) * W
+            t_start = origin if t_next is None else t_next
+            t_end = t_start + W
             # window k exists while an event at or after its start does (the host's rule)
             while not eof and last_event_t < t_start:
                 pull()
             if last_event_t < t_start:
                 return
+            coeffs = coeffs_for(k, t_start, t_end)
+            t_end = t_start + cfg.window_of(coeffs)
+            t_next = t_end
             extra_words = 0
             while True:
                 j = int(np.searchsorted(items["t"], t_end, side="left"))
@@ -286,7 +294,7 @@ class Evt3Session(RtlSession):
             mine = items[:j]
             expected = TimeClamp.events(mine)
             items, idx = items[j:], idx[j:]
-            self.feed_words(k, words, coeffs_for(k, t_start, t_end), expected.shape[0])
+            self.feed_words(k, words, coeffs, expected.shape[0])
             (r,) = self.collect(k + 1, max_cycles)
             delivered = self._take_delivered(origin, t_end)
             totals, delta = self._take_totals()
