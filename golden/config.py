@@ -371,14 +371,21 @@ class PipelineConfig:
                              "(erode_rank below 16)")
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
         W, T = self.window_us, self.time_bits
-        if self.time_shift is None:
-            # 2**(SHIFT+T) >= 2**bitlen(W^2) > W^2 > W(W-1)/2: the tau bound holds (below);
-            # 2**SHIFT >= 2**bitlen(W) > W keeps |dt*M/2**SHIFT - dt*2**T/W| < 1/2.
-            _set("time_shift", max((W * W).bit_length() - T, W.bit_length()))
-        _set("time_shift", _check_int("time_shift", self.time_shift, 0, 40))
         if self.window_min_us is None:
             _set("window_min_us", W)
         _set("window_min_us", _check_int("window_min_us", self.window_min_us, 1, W))
+        if self.time_shift is None:
+            # 2**(SHIFT+T) >= 2**bitlen(W^2) > W^2 > W(W-1)/2: the tau bound holds (below);
+            # 2**SHIFT >= 2**bitlen(W) > W keeps |dt*M/2**SHIFT - dt*2**T/W| < 1/2.
+            shift = max((W * W).bit_length() - T, W.bit_length())
+            if self.window_min_us < W:
+                # Per-window lengths: the smallest SHIFT of both conditions (the bound as
+                # 2**(SHIFT+T+1) > W(W-1), exactly), which keeps the multiplier of the
+                # shortest window one bit narrower (20 ms of 20-50 ms: 17 bits, so the
+                # WindowClock's dt * M fits a MULT18X18D with its input registers).
+                shift = max(W.bit_length(), (W * (W - 1)).bit_length() - T - 1)
+            _set("time_shift", shift)
+        _set("time_shift", _check_int("time_shift", self.time_shift, 0, 40))
         _set("warp_origin_us", _check_int("warp_origin_us", self.warp_origin_us, 0,
                                           self.window_min_us - 1))
         mult = self.time_mult

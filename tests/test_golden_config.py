@@ -250,6 +250,11 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     cfg = PipelineConfig.from_params(p, (240, 180))
     assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 8)
     assert cfg.variable_windows and cfg.per_window_rank
+    # the smallest shift of the exact tau bound: the 20 ms multiplier fits a MULT18X18D's
+    # unsigned 17 bits beside dt (16 bits), with tau below 2**T at every length
+    assert (cfg.time_shift, cfg.mult_bits, cfg.dt_bits) == (20, 17, 16)
+    for w in (20_000, 50_000):
+        assert ((w - 1) * cfg.time_mult_of(w)) >> cfg.time_shift == (1 << cfg.time_bits) - 1
     assert profile("default").window_lengths == (50_000, 50_000)
     assert not PipelineConfig.from_params(p.replace(moving_erode_rank=8), (240, 180)
                                           ).per_window_rank
