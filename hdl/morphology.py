@@ -464,10 +464,6 @@ class RankErode4x4(_Morph4x4):
     def k(self) -> int | None:
         return self._k
 
-    @property
-    def _hfill(self):
-        return 0
-
     def _hop(self, *bits):
         return sum((Value.cast(b).as_unsigned() for b in bits), Const(0, 3))
 
