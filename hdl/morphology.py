@@ -481,8 +481,8 @@ class RankErode4x4(_Morph4x4):
 
     # The line buffer keeps, per column, the prefix sums of the h samples above: s1 = h(r-1),
     # s2 = h(r-1) + h(r-2), s3 = h(r-1) + h(r-2) + h(r-3) (3, 4 and 4 bits), so the output
-    # after the LUT RAM's read is one 4-bit add and a compare (s3 + h(r) >= k), not three adds:
-    # the read-to-output path was the critical path of the first modes build (66 MHz).
+    # after the LUT RAM's read is a compare (s3 >= k - h(r)), not three adds: the
+    # read-to-output path was the critical path of the first modes builds (66, 92.7 MHz).
     @property
     def _lb_widths(self) -> tuple[int, int, int]:
         return (3, 4, 4)
@@ -498,8 +498,10 @@ class RankErode4x4(_Morph4x4):
         return Cat(h, (h + s1)[:4], (h + s2)[:4])
 
     def _lb_out(self, fields, h, flush=False):
+        # s3 + h >= k as s3 >= k - h: the subtraction is on the side of h and k (registers and
+        # the input's count), so after the LUT RAM's read only a compare remains
         k = self._k if self._k is not None else (self._k_flush if flush else self._k_cur)
-        return (fields[2] + Value.cast(h).as_unsigned()) >= k
+        return fields[2] >= k - Value.cast(h).as_unsigned()
 
 
 class MorphologyChain(wiring.Component):
