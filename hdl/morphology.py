@@ -141,6 +141,13 @@ class _Morph4x4(_MaskStage):
         while flushing the frame's last row)."""
         return self._vop(fields[0], fields[1], fields[2], h, flush=flush)
 
+    #: Width of what the vertical stage computes per output (1: the output bit itself).
+    _out_bits = 1
+
+    def _output(self, m):
+        """The output side: ``(out_ok, finish)`` as :func:`_skid_output`."""
+        return _skid_output(m)
+
     def _frames(self, m, first, last):
         """Per-frame state: ``first`` / ``last`` are high on the clock a frame's first / last
         input is taken. Returns the extra condition for taking a frame's first input."""
@@ -219,7 +226,7 @@ class _Morph4x4(_MaskStage):
         # Output: the register ``o`` plus a skid register (_skid_output). The block advances
         # while the skid register is empty, so neither ``i_stream.ready`` nor the line buffer's
         # read address depends combinationally on ``o_stream.ready``.
-        out_ok, finish = _skid_output(m)
+        out_ok, finish = self._output(m)
 
         # --- horizontal stage -----------------------------------------------------------
         # An input's own h emission: none for (0, 0); h(r-1, W-1) for column 0; else h(r, c-1).
@@ -271,7 +278,7 @@ class _Morph4x4(_MaskStage):
         m.d.comb += [hc_next.eq(hc), hr_next.eq(hr), fl_next.eq(fl), fc_next.eq(fc)]
 
         v_emit = Signal()
-        v_val = Signal()
+        v_val = Signal(self._out_bits)
         with m.If(h_emit):
             m.d.comb += hc_next.eq(hc_p1)
             with m.If(hc_last):
@@ -449,7 +456,8 @@ class RankErode4x4(_Morph4x4):
     prefix sum plus the row's own count compared with ``k``. With
     ``i_k`` the frame's rank is kept in a register from its first pixel, and copied at its last
     pixel for the flush of its last row, which runs while the next frame's first row (and
-    rank) come in.
+    rank) come in. Timing as :class:`Erode4x4` but two clocks more latency: the output is
+    decided a clock after the line buffer's read and leaves through a small FIFO.
     """
 
     _fill = 0
@@ -497,11 +505,33 @@ class RankErode4x4(_Morph4x4):
         h = Value.cast(h).as_unsigned()
         return Cat(h, (h + s1)[:4], (h + s2)[:4])
 
+    # The output is decided one clock after the read: the vertical stage registers the
+    # compare's operands (s3 and max(k - h, 0)), and the decided bit goes through a 4-entry
+    # FIFO, which the stage feeds only while the FIFO and the pipe register hold at most three
+    # (nothing is lost, and ``i.ready`` depends on registers only). Two clocks more latency
+    # than Erode4x4; the read -> compare path was the modes builds' critical path (66-93 MHz).
+    _out_bits = 8
+
     def _lb_out(self, fields, h, flush=False):
-        # s3 + h >= k as s3 >= k - h: the subtraction is on the side of h and k (registers and
-        # the input's count), so after the LUT RAM's read only a compare remains
+        # s3 + h >= k as s3 >= max(k - h, 0), both 4 bits
         k = self._k if self._k is not None else (self._k_flush if flush else self._k_cur)
-        return fields[2] >= k - Value.cast(h).as_unsigned()
+        h = Value.cast(h).as_unsigned()
+        return Cat(fields[2], Mux(h >= k, 0, (k - h)[:4]))
+
+    def _output(self, m):
+        from .streams import StreamFIFO
+        m.submodules.outq = q = StreamFIFO(1, 4)
+        pv = Signal(name="pipe_valid")
+        pval = Signal(self._out_bits, name="pipe_val")
+        out_ok = Signal()
+        m.d.comb += out_ok.eq(q.level + pv <= 3)
+
+        def finish(o, emit, val):
+            m.d.sync += [pv.eq(emit), pval.eq(val)]
+            m.d.comb += [q.i_stream.valid.eq(pv),
+                         q.i_stream.payload.eq(pval[:4] >= pval[4:8])]
+            wiring.connect(m, q.o_stream, wiring.flipped(o))
+        return out_ok, finish
 
 
 class MorphologyChain(wiring.Component):

@@ -113,7 +113,8 @@ def test_throughput_and_latency(kind):
     # output (0, 0) one clock after input (1, 1), which transfers on clock width + 2.
     gaps = np.diff(cyc)
     assert (gaps == 1).all(), f"{kind}: output gap of {gaps.max()} at output {int(gaps.argmax())}"
-    assert cyc[0] == width + 3, f"{kind}: first output on cycle {cyc[0]}, not {width + 3}"
+    extra = 2 if kind.startswith("rank") else 0    # the rank erosion: its pipe and FIFO
+    assert cyc[0] == width + 3 + extra, f"{kind}: first output on cycle {cyc[0]}"
     assert cyc[-1] - cyc[0] == 3 * n - 1
 
 
@@ -126,7 +127,8 @@ def test_last_rows_flushed_without_next_frame(kind):
     check_equal(kind, frames, outs)
     # The first frame's last pixel leaves width + 2 clocks after its last input (clock n).
     n = width * height
-    assert cyc[n - 1] == n + width + 2, f"{kind}: frame 0 ends on cycle {cyc[n - 1]}"
+    extra = 2 if kind.startswith("rank") else 0
+    assert cyc[n - 1] == n + width + 2 + extra, f"{kind}: frame 0 ends on cycle {cyc[n - 1]}"
 
 
 @pytest.mark.parametrize("bad", [1, 0, -3])
