@@ -58,7 +58,8 @@ from evcollide.golden.types import EVENT_DTYPE
 from evcollide.host.windows import Window
 
 __all__ = ["AdaptiveWindow", "iter_adaptive_windows", "rank_erode4x4", "rank_open4x4",
-           "MotionModes", "iter_mode_windows", "iter_profile_windows", "profile_quantum_us",
+           "MotionModes", "iter_mode_windows", "iter_profile_windows", "profile_modes",
+           "profile_quantum_us",
            "run_modes", "hardware_modes_error", "time_test", "end_view_box"]
 
 
@@ -259,6 +260,14 @@ def profile_quantum_us(params: AlgorithmParams) -> int:
     return math.gcd(*params.window_lengths)
 
 
+def profile_modes(params: AlgorithmParams) -> MotionModes:
+    """The :class:`MotionModes` of a profile with ego-motion modes: its rotating mode, switch
+    and lookback (the one mode decision every path makes: windows, the board's coefficient
+    source, the RTL's word path)."""
+    return MotionModes(params.for_mode(True), float(params.motion_switch_rad_s),
+                       lookback_us=int(params.motion_lookback_us))
+
+
 def iter_profile_windows(fine: Iterable[Window], params: AlgorithmParams,
                          omega_fn: Callable[[int, int], np.ndarray]
                          ) -> Iterator[tuple[Window, bool]]:
@@ -268,8 +277,7 @@ def iter_profile_windows(fine: Iterable[Window], params: AlgorithmParams,
     ``motion_lookback_us`` before its start (window 0: its first ``motion_lookback_us``) is
     at least ``motion_switch_rad_s``: a causal choice, made before the window starts, which
     the host sends to the hardware with the window's coefficients (its length)."""
-    modes = MotionModes(params.for_mode(True), float(params.motion_switch_rad_s),
-                        lookback_us=int(params.motion_lookback_us))
+    modes = profile_modes(params)
     return _two_length_windows(fine, profile_quantum_us(params), int(params.window_us),
                                int(params.moving_window_us),
                                lambda t, t0: modes.is_moving(omega_fn, t, t0))

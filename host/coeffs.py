@@ -195,19 +195,18 @@ class CoeffSource:
         rotating when the camera-frame rate over the ``motion_lookback_us`` before it reaches
         ``motion_switch_rad_s`` (as :func:`evcollide.host.adaptive.iter_profile_windows`,
         which the other engines use; the stream's first window looks at its own start)."""
-        p = self.params
-        look = int(p.motion_lookback_us)
-        if self.gyro is not None:
-            w_imu = self.gyro
-        elif self._integ is not None:
-            lo = int(t_start_us) - look
-            if self._t_origin is not None and lo < self._t_origin:
-                lo = self._t_origin
-            w_imu = self._integ.window_means([lo], look, "offline")[0]
-        else:
-            w_imu = np.zeros(3)
-        return float(np.linalg.norm(self.camera.r_cam_imu @ w_imu)) >= float(
-            p.motion_switch_rad_s)
+        from evcollide.host.adaptive import profile_modes
+
+        def rate(lo: int, hi: int) -> np.ndarray:
+            if self.gyro is not None:
+                w_imu = self.gyro
+            elif self._integ is not None:
+                w_imu = self._integ.window_means([lo], hi - lo, "offline")[0]
+            else:
+                w_imu = np.zeros(3)
+            return self.camera.r_cam_imu @ w_imu
+        origin = int(t_start_us) if self._t_origin is None else self._t_origin
+        return profile_modes(self.params).is_moving(rate, t_start_us, origin)
 
     def __call__(self, k: int, t_start_us: int) -> WindowCoeffs:
         if k == 0:

@@ -149,9 +149,8 @@ class RtlEngine:
         if params.has_modes:
             # ego-motion modes: each window's mode from the IMU before it (as the event path's
             # host.adaptive.iter_profile_windows), which gives its length, then its rate
-            from evcollide.host.adaptive import MotionModes
-            modes = MotionModes(params.for_mode(True), float(params.motion_switch_rad_s),
-                                lookback_us=int(params.motion_lookback_us))
+            from evcollide.host.adaptive import profile_modes
+            modes = profile_modes(params)
         origin = []
 
         def coeffs_for(k, t_start, t_end):
