@@ -5,10 +5,13 @@ floating point, the golden model and the RTL in fixed point). Profiles:
 
 * ``dissertation``: the published parameters exactly (time score, one-sided threshold of 0.2 of
   the window, i.e. 2 ms at 10 ms, 4x4 opening, DBSCAN eps 50 / min_samples 2, extents > 5).
-* ``default``: the profile the evaluation settles on (see docs/evaluation.md); every option it
-  uses is implemented by the golden model and the RTL.
+* ``default``: the profile the evaluation settles on (docs/evaluation.md, "The profiles"):
+  ego-motion modes, each window still or rotating by the IMU; every option it uses is
+  implemented by the golden model and the RTL. ``modes`` is its earlier name (session 10).
+* ``still``: the default of sessions 2-10, a still-camera detector whose ego-motion gate
+  silences it while the camera rotates (the default's still mode, with a closing).
 * ``rotating``: the best single profile for a rotating camera (fast textured objects), with
-  the same levers; not the default (it misses slow objects of a still camera).
+  the same levers; it misses slow objects of a still camera.
   ``rotating_open``: its time-test-only variant, the base of the rank-erosion prototype.
 """
 
@@ -219,8 +222,8 @@ class AlgorithmParams:
 
 PROFILES: dict[str, AlgorithmParams] = {
     "dissertation": AlgorithmParams(),
-    # docs/evaluation.md, "The default profile": a static-camera detector with an ego-motion
-    # gate. 50 ms windows; the time test at b = -1 keeps every pixel with an event while the
+    # docs/evaluation.md, "The default profile" (the default of sessions 2-10, `still` since
+    # session 11): a static-camera detector with an ego-motion gate. 50 ms windows; the time test at b = -1 keeps every pixel with an event while the
     # camera is still, and b + a|omega| rises with the rotation rate (0.2 at 0.024 rad/s; 1, i.e.
     # nothing kept, from 0.04 rad/s = 2.3 deg/s), because no setting of these levers separates
     # the presets' slow objects from a compensated rotating background; 4x4 closing then
@@ -236,10 +239,10 @@ PROFILES: dict[str, AlgorithmParams] = {
     # host after the clustering (host/flicker.py; docs/evaluation.md, "Flicker"), and before
     # the pipeline every event whose pixel fired in two of the four periods of that light
     # before it (within 0.5 ms: a room lit by flickering lamps, each surface at its phase).
-    "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
-                               morphology="close_open", support=1, eps=20.0,
-                               warp_reference="centre", flicker_lock=0.8,
-                               flicker_filter_us=500),
+    "still": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
+                             morphology="close_open", support=1, eps=20.0,
+                             warp_reference="centre", flicker_lock=0.8,
+                             flicker_filter_us=500),
     # docs/evaluation.md, "Two regimes": the best single profile found for a ROTATING camera
     # (fast textured objects) with the hardware's levers: 20 ms windows, the time test at
     # min(-1 + 50|omega|, 0.15) (the count mask only while still) with at least 3 events a
@@ -255,20 +258,24 @@ PROFILES: dict[str, AlgorithmParams] = {
     "rotating_open": AlgorithmParams(window_us=20_000, threshold=-1.0, adaptive_a=50.0,
                                      threshold_cap=0.15, score="time", morphology="open",
                                      eps=20.0, warp_reference="start"),
-    # docs/evaluation.md, "Ego-motion modes" (session 10): each window still or rotating,
-    # chosen by the host from the IMU's rate over the 10 ms before it (0.04 rad/s = 2.3
-    # deg/s). Still: 50 ms with the default's schedule (b = -1: every pixel with an event);
-    # rotating: 20 ms with the time test at min(-1 + 50|omega|, 0.15). One mask chain for
-    # both, as in the hardware: the support filter (k = 1), then the 4x4 opening with a
-    # "12 of 16" erosion (tolerates the sparse masks of both modes without the closing,
-    # which would turn the rotating background's scattered pixels into blobs); all
-    # warped to the window start (one reference for two lengths).
-    "modes": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
-                             morphology="open", erode_rank=8, support=1, eps=20.0,
-                             warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
-                             moving_window_us=20_000, moving_threshold_cap=0.15,
-                             moving_erode_rank=12),
+    # The default since session 11 (`modes` in session 10; docs/evaluation.md, "Ego-motion
+    # modes in the hardware"): each window still or rotating, chosen by the host from the
+    # IMU's rate over the 10 ms before it (0.04 rad/s = 2.3 deg/s). Still: 50 ms with the
+    # `still` profile's schedule (b = -1: every pixel with an event) and an "8 of 16"
+    # erosion; rotating: 20 ms with the time test at min(-1 + 50|omega|, 0.15) and a "12 of
+    # 16" erosion. One mask chain for both, as in the hardware: the support filter (k = 1),
+    # then the 4x4 opening (the rank erosion tolerates the sparse masks of both modes without
+    # the closing, which would turn the rotating background's scattered pixels into blobs);
+    # all warped to the window start (one reference for two lengths).
+    "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
+                               morphology="open", erode_rank=8, support=1, eps=20.0,
+                               warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
+                               moving_window_us=20_000, moving_threshold_cap=0.15,
+                               moving_erode_rank=12),
 }
+# The name the ego-motion modes had before they became the default (session 11): the commands
+# of docs/results.md recorded with ``--profile modes`` run the same parameters.
+PROFILES["modes"] = PROFILES["default"]
 
 
 def profile(name: str, **overrides) -> AlgorithmParams:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -324,18 +325,38 @@ def resolve_warp(args, cam: Camera, omega_available: bool) -> tuple[str, str | N
     return "pinhole", None
 
 
-#: :func:`auto_support`: the noise rate (Hz per pixel) above which k = 1 becomes 2, and the
-#: rate above which events over most of the frame are a moving scene or flicker, not noise.
-SUPPORT_AUTO_HZ = 1.2
+#: :func:`auto_support`: the rate (Hz per pixel) above which events over most of the frame are
+#: a moving scene or flicker, not sensor noise.
 SUPPORT_AUTO_MAX_HZ = 10.0
-
-
-#: :func:`auto_binning`: the noise rate (Hz per pixel) up to which, and the frame width below
-#: which, a quiet small-format recording is binned 2 x 2 (docs/evaluation.md, "Binning"), and
-#: the rate up to which it is binned with the support filter raised to k = 2.
-BINNING_AUTO_HZ = 0.15
-BINNING_AUTO_SUPPORT2_HZ = 0.5
+#: :func:`auto_binning`: the frame width below which a quiet small-format recording is binned
+#: 2 x 2 (docs/evaluation.md, "Binning").
 BINNING_AUTO_MAX_PX = 640
+
+
+@dataclass(frozen=True)
+class NoiseLimits:
+    """The background activity (Hz per pixel, a still 240 x 180 scene, no false alarm in 20
+    windows) one mask chain holds with the support filter at k = 1 and k = 2, at binning 1 and
+    2 x 2: the automatic choices' thresholds (docs/evaluation.md, "Background activity")."""
+    k1: float
+    k2: float
+    binned_k1: float
+    binned_k2: float
+
+
+#: The rank-erosion opening of the default (an erosion below 16 of 16, no closing) holds about
+#: twice the noise of the `still` profile's closing then opening, whose limits every other
+#: chain takes: the highest rate of ``scripts/noise_limits.py`` with no false alarm
+#: (docs/evaluation.md, "Background activity").
+NOISE_LIMITS_RANK_OPEN = NoiseLimits(k1=2.5, k2=4.0, binned_k1=0.5, binned_k2=0.7)
+NOISE_LIMITS_CLOSE_OPEN = NoiseLimits(k1=1.2, k2=3.0, binned_k1=0.15, binned_k2=0.5)
+
+
+def noise_limits(params) -> NoiseLimits:
+    """The :class:`NoiseLimits` of ``params``' mask chain."""
+    rank_open = params.morphology == "open" and max(
+        params.erode_rank, params.moving_erode_rank or params.erode_rank) < 16
+    return NOISE_LIMITS_RANK_OPEN if rank_open else NOISE_LIMITS_CLOSE_OPEN
 
 
 def auto_binning(args, params, rec, cam, noise_hz: float):
@@ -343,17 +364,18 @@ def auto_binning(args, params, rec, cam, noise_hz: float):
     with ``--binning B``), the run has binning 1 and the support filter (the default's family;
     ``dissertation`` keeps its published pixels), the frame is narrower than
     :data:`BINNING_AUTO_MAX_PX` and the recording's background activity ``noise_hz`` is at most
-    :data:`BINNING_AUTO_HZ`; up to :data:`BINNING_AUTO_SUPPORT2_HZ` with the support filter
-    raised from k = 1 to 2 as well, unless ``--support K`` was given (a binned pixel gathers
-    the noise of four: k = 1 holds about 0.15 Hz binned, k = 2 about 0.5 Hz)."""
+    what the chain holds binned with k = 1 (:func:`noise_limits`); up to what it holds binned
+    with k = 2 with the support filter raised from k = 1 to 2 as well, unless ``--support K``
+    was given (a binned pixel gathers the noise of four)."""
     if not getattr(args, "binning_auto", False) or getattr(args, "binning", None) is not None \
             or params.binning != 1 or params.support == 0:
         return params, None
     if max(cam.width, cam.height) >= BINNING_AUTO_MAX_PX:
         return params, None
-    raise_k = (noise_hz > BINNING_AUTO_HZ and params.support == 1
+    lim = noise_limits(params)
+    raise_k = (noise_hz > lim.binned_k1 and params.support == 1
                and getattr(args, "support", None) is None)
-    if noise_hz > (BINNING_AUTO_SUPPORT2_HZ if raise_k else BINNING_AUTO_HZ):
+    if noise_hz > (lim.binned_k2 if raise_k else lim.binned_k1):
         return params, None
     name = Path(str(rec.path)).name
     head = (f"{name}: a {cam.width} x {cam.height} frame, sensor noise about {noise_hz:.2f} Hz "
@@ -361,7 +383,7 @@ def auto_binning(args, params, rec, cam, noise_hz: float):
     tail = "so thin and slow objects survive the 4x4 opening (--no-binning-auto keeps 1)"
     if raise_k:
         return params.replace(binning=2, support=2), (
-            f"{head} with the support filter k = 2 (k = 1 holds about {BINNING_AUTO_HZ:g} Hz "
+            f"{head} with the support filter k = 2 (k = 1 holds about {lim.binned_k1:g} Hz "
             f"binned), {tail}")
     return params.replace(binning=2), f"{head}, {tail}"
 
@@ -377,7 +399,8 @@ def recording_noise(args, rec, cam) -> float | None:
 
 def auto_support(args, params, rec, cam, noise_hz: float | None = None):
     """``(params, note)``: ``params`` with the support filter raised from 1 to 2 when the
-    recording's background activity exceeds :data:`SUPPORT_AUTO_HZ` (``--support-auto``, on
+    recording's background activity exceeds what k = 1 holds (:func:`noise_limits`;
+    ``--support-auto``, on
     unless ``--support K`` was given; profiles without the filter, as ``dissertation``, keep
     theirs), and not beyond :data:`SUPPORT_AUTO_MAX_HZ` (there the events are a scene).
     ``noise_hz``: the estimate if known (else :func:`evcollide.host.realtruth.estimate_noise_hz`
@@ -388,7 +411,8 @@ def auto_support(args, params, rec, cam, noise_hz: float | None = None):
     if noise_hz is None:
         from evcollide.host.realtruth import estimate_noise_hz
         noise_hz = estimate_noise_hz(rec, cam.width, cam.height)
-    if noise_hz <= SUPPORT_AUTO_HZ:
+    lim = noise_limits(params)
+    if noise_hz <= lim.k1:
         return params, None
     if noise_hz > SUPPORT_AUTO_MAX_HZ:
         return params, (f"{Path(str(rec.path)).name}: events over most of the frame, about "
@@ -396,8 +420,8 @@ def auto_support(args, params, rec, cam, noise_hz: float | None = None):
                         f"flicker, not sensor noise; support filter kept at k = 1")
     return params.replace(support=2), (
         f"{Path(str(rec.path)).name}: background activity about {noise_hz:.1f} Hz per pixel "
-        f"(first second): support filter k = 2 (k = 1 holds about 1 Hz; --no-support-auto "
-        f"keeps 1)")
+        f"(first second): support filter k = 2 (k = 1 holds about {lim.k1:g} Hz; "
+        f"--no-support-auto keeps 1)")
 
 
 def _debiased(imu, choice: str | None):
@@ -638,7 +662,8 @@ def build_parser() -> argparse.ArgumentParser:
     from evcollide.host import evaluate as _evaluate
     _evaluate.configure_parser(e)
     _add_algorithm_options(e)
-    e.set_defaults(func=_evaluate.run_evaluate)
+    # no --profile: the default, or `still` under the ego-motion prototype (--motion-profile)
+    e.set_defaults(func=_evaluate.run_evaluate, profile=None)
 
     v = sub.add_parser("verilog", help="export the pipeline's top level as Verilog")
     v.add_argument("--preset", default="davis240", help="davis240, davis346 or hd_bin4")

@@ -69,7 +69,8 @@ def add_future_options(p: argparse.ArgumentParser, motion: bool = False) -> None
                    help="ego-motion modes (hardware-request prototype, float engine, "
                         "presets): windows starting while the camera rotates use this "
                         "profile (e.g. rotating, or rotating_open with --motion-rank 12), the "
-                        "others the main profile")
+                        "others the main profile (a one-mode profile: still unless --profile "
+                        "is given)")
     g.add_argument("--motion-switch", type=float, default=0.04, metavar="RAD_S",
                    help="ego-motion modes: rate (rad/s, IMU mean over the 10 ms before a "
                         "window) from which a window is rotating (0.04)")
@@ -205,8 +206,9 @@ def _runs(args) -> list[Run]:
         if w not in ALL_WARPS:
             raise InputError.option("--warp", f"must be one of {', '.join(ALL_WARPS)} (or a "
                                     f"comma-separated list), not {w!r}")
-    profiles = _split(args.profile or "default")
     modes = _motion_modes(args)
+    # the prototype's still windows run the one-mode `still` profile unless told otherwise
+    profiles = _split(args.profile or ("default" if modes is None else "still"))
     runs = []
     for name in profiles:
         ns = argparse.Namespace(**vars(args))
@@ -217,6 +219,10 @@ def _runs(args) -> list[Run]:
             if not math.isfinite(args.eps) or args.eps <= 0:
                 raise InputError.option("--eps", f"must be a positive number, not {args.eps}")
             params = params.replace(eps=float(args.eps))
+        if modes is not None and params.has_modes:
+            raise InputError.option("--motion-profile", f"the profile {name!r} has its own "
+                                    f"ego-motion modes; the prototype runs on a one-mode "
+                                    f"profile (e.g. --profile still)")
         if modes is not None and args.engine == "golden":
             from evcollide.host.adaptive import hardware_modes_error
             why = hardware_modes_error(params, modes)
@@ -567,7 +573,7 @@ def _recording_setup(path: str, run: Run, args):
 
 def _evaluate_recordings(runs, args, show_bar: bool) -> None:
     from evcollide.host.pipeline import frame_checked
-    from evcollide.host.cli import (SUPPORT_AUTO_HZ, SUPPORT_AUTO_MAX_HZ, auto_binning,
+    from evcollide.host.cli import (SUPPORT_AUTO_MAX_HZ, auto_binning, noise_limits,
                                     auto_support)
     from evcollide.host.realtruth import estimate_noise_hz, iter_recording_truth
     from evcollide.host.windows import iter_windows
@@ -618,13 +624,15 @@ def _evaluate_recordings(runs, args, show_bar: bool) -> None:
                 noise_hz = estimate_noise_hz(rec, cam.width, cam.height, chunks=seen)
             params, note = auto_support(args, params, rec, cam, noise_hz)
             # a run that keeps k < 2 on a noisy recording is told what would hold it
-            if note is None and SUPPORT_AUTO_HZ < noise_hz <= SUPPORT_AUTO_MAX_HZ \
+            lim = noise_limits(params)
+            if note is None and lim.k1 < noise_hz <= SUPPORT_AUTO_MAX_HZ \
                     and params.support < 2:
-                held = ("more than the support filter k = 1 holds (about 1 Hz)"
+                held = (f"more than the support filter k = 1 holds (about {lim.k1:g} Hz)"
                         if params.support == 1 else "and this run has no support filter "
-                        "(k = 1 holds about 1 Hz)")
+                        f"(k = 1 holds about {lim.k1:g} Hz)")
                 note = (f"{Path(path).name}: background activity about {noise_hz:.1f} Hz "
-                        f"per pixel (first second), {held}; --support 2 holds 2-3 Hz")
+                        f"per pixel (first second), {held}; --support 2 holds about "
+                        f"{lim.k2:g} Hz")
             if note and note not in r.notes:
                 r.notes.append(note)
             params, note = auto_binning(args, params, rec, cam, noise_hz)

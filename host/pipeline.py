@@ -230,7 +230,8 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
         raise InputError.option("--adaptive-window", "needs --engine float")
     if adaptive is not None and params.has_modes:
         raise InputError.option("--adaptive-window", "cannot be combined with a profile with "
-                                "ego-motion modes (each window's length is its mode's)")
+                                "ego-motion modes (each window's length is its mode's): "
+                                "take a one-mode profile, e.g. --profile still")
     from evcollide.host.adaptive import profile_quantum_us
     quantum = (adaptive.quantum_us if adaptive is not None else
                profile_quantum_us(params) if params.has_modes else params.window_us)

@@ -63,7 +63,7 @@ def test_evaluate_runs_side_by_side(tmp_path, capsys):
 def test_evaluate_future_work_options(tmp_path):
     doc = _run(tmp_path, "--preset", "dynamic_object_2", "--seed", "3", "--duration", "0.15",
                "--activity-us", "5000", "--polarity", "1", "--adaptive-window", "2000",
-               "--cluster", "sklearn")
+               "--cluster", "sklearn", "--profile", "still")
     fw = doc["future_work"]
     assert fw["activity_us"] == 5000 and fw["polarity"] == 1 and fw["adaptive_window"] == 2000
     _check_rates(doc["overall"], "overall")
@@ -77,6 +77,8 @@ def test_evaluate_future_work_options(tmp_path):
     (["--cluster", "magic"], "option --cluster"),
     (["--duration", "0"], "option --duration"),
     (["--adaptive-window", "100", "--window-min-ms", "3"], "option --window-min-ms"),
+    # the default's window lengths are its modes': the adaptive window needs a one-mode profile
+    (["--adaptive-window", "2000"], "e.g. --profile still"),
 ])
 def test_evaluate_bad_options(argv, needle, capsys):
     rc = main(["evaluate", "--preset", "static", "--duration", "0.05", *argv, "--quiet"])
@@ -99,18 +101,18 @@ def test_evaluate_recording(tmp_path):
 
 
 def test_evaluate_recording_with_added_noise(tmp_path, capsys):
-    # 1 Hz per pixel more than the recording's own: the support filter holds it (no false
-    # alarm), without it every window is a false alarm; the truth is the recording's own
+    # 3 Hz per pixel more than the recording's own: the support filter holds it (no false
+    # alarm), without it most windows are false alarms; the truth is the recording's own
     path = shared_file("dvxplorer_aedat4", "sample.aedat4")
-    args = ("--recording", str(path), "--max-windows", "4", "--add-noise-hz", "1")
+    args = ("--recording", str(path), "--max-windows", "4", "--add-noise-hz", "3")
     on = _run(tmp_path, *args)
     off = _run(tmp_path, *args, "--support", "0")
     r_on, r_off = on["recordings"][str(path)], off["recordings"][str(path)]
     assert on["runs"][0]["params"]["support"] == 1 and off["runs"][0]["params"]["support"] == 0
     assert r_on["objects"] == r_off["objects"], "the added noise must not change the truth"
     assert r_on["false_alarm_rate"] == 0.0 and r_on["found"] == 1.0, r_on
-    assert r_off["false_alarm_rate"] == 1.0, r_off
-    assert any("1 Hz per pixel of background activity added" in n
+    assert r_off["false_alarm_rate"] >= 0.5, r_off
+    assert any("3 Hz per pixel of background activity added" in n
                for n in on["runs"][0]["notes"]), on["runs"][0]["notes"]
     for bad, msg in ((["--add-noise-hz", "-1"], "--add-noise-hz: must be a rate >= 0 Hz"),
                      ([], "--add-noise-hz: applies to --recording")):
@@ -726,7 +728,7 @@ def test_motion_profile_option(tmp_path):
     doc = _run(tmp_path, "--preset", "dynamic_object_1", "--seed", "3", "--duration", "0.1",
                "--motion-profile", "rotating_open", "--motion-rank", "12")
     run = doc["runs"][0]
-    assert run["profile"] == "default+rotating_open", run["profile"]
+    assert run["profile"] == "still+rotating_open", run["profile"]
     assert run["modes"]["rank"] == 12 and run["modes"]["moving"]["window_us"] == 20_000, run
     p = doc["presets"]["dynamic_object_1"]
     # a still camera: every window is in the still mode, i.e. the default's 50 ms windows
@@ -769,13 +771,14 @@ def test_position_at_end_figures_beside_the_union_ones(tmp_path, capsys):
 
 
 def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
-    # a still scene at 2.5 Hz per pixel, written as a recording: the default's run estimates
+    # a still scene at 4 Hz per pixel, written as a recording: the default's run estimates
     # the noise over the first second and uses k = 2 (a note says so); --no-support-auto keeps
-    # k = 1 and points at --support 2; the presets' 0.1 Hz changes nothing
+    # k = 1 and points at --support 2; the presets' 0.1 Hz changes nothing; the `still`
+    # profile (closing then opening) raises k from about 1 Hz on
     from evcollide.host.convert import format_event_lines
     from evcollide.host.scenarios import make_scene
     paths = {}
-    for rate in (0.1, 2.5):
+    for rate in (0.1, 2.0, 4.0):
         paths[rate] = tmp_path / f"noise_{rate}.txt"
         paths[rate].write_bytes(format_event_lines(make_scene(
             "static", noise_hz=rate, seed=4, duration_s=0.3).events()))
@@ -788,33 +791,38 @@ def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
 
     quiet, _ = notes(0.1)
     assert quiet == [], quiet
-    auto, rec = notes(2.5)
+    auto, rec = notes(4.0)
     assert len(auto) == 1 and "support filter k = 2" in auto[0], auto
     est = float(auto[0].split("about ")[1].split(" Hz")[0])
-    assert 2.0 <= est <= 2.8, auto
+    assert 3.5 <= est <= 4.2, auto
     assert rec["false_alarm_rate"] == 0.0 and rec["support"] == 2, rec
     assert rec["noise_hz"] == pytest.approx(est, abs=0.05), rec
-    kept, rec1 = notes(2.5, "--no-support-auto")
-    assert len(kept) == 1 and "--support 2 holds 2-3 Hz" in kept[0], kept
+    kept, rec1 = notes(4.0, "--no-support-auto")
+    assert len(kept) == 1 and "--support 2 holds about 4 Hz" in kept[0], kept
     assert rec1["false_alarm_rate"] > 0.5 and rec1["support"] == 1, rec1
-    given, _ = notes(2.5, "--support", "1")
+    given, _ = notes(4.0, "--support", "1")
     assert "--support 2 holds" in given[0], given
+    # 2 Hz: the default's k = 1 holds it, the `still` profile's does not
+    assert notes(2.0)[0] == [], notes(2.0)
+    still, rec2 = notes(2.0, "--profile", "still")
+    assert len(still) == 1 and "k = 1 holds about 1.2 Hz" in still[0], still
+    assert rec2["support"] == 2 and rec2["false_alarm_rate"] == 0.0, rec2
     # detect: the same choice, in its note and its JSON summary
     js = tmp_path / "d.json"
-    assert main(["detect", str(paths[2.5]), *args, "--warp", "none", "--json", str(js)]) == 0
+    assert main(["detect", str(paths[4.0]), *args, "--warp", "none", "--json", str(js)]) == 0
     assert "support filter k = 2" in capsys.readouterr().err
     assert json.loads(js.read_text())["summary"]["support"] == 2
 
 
 def test_quiet_small_frame_is_binned(tmp_path, capsys):
     # a quiet 240 x 180 still scene written as a recording: the default's run bins 2 x 2 (a
-    # note says so, JSON "binning": 2); at 0.3 Hz with the support filter k = 2 too (unless
+    # note says so, JSON "binning": 2); at 0.65 Hz with the support filter k = 2 too (unless
     # --support is given); --no-binning-auto, --binning 1, a noisier recording, a 640-wide
     # frame and the dissertation profile keep binning 1
     from evcollide.host.convert import format_event_lines
     from evcollide.host.scenarios import make_scene
     paths = {}
-    for rate in (0.1, 0.3, 0.9):
+    for rate in (0.1, 0.65, 0.9):
         paths[rate] = tmp_path / f"n_{rate}.txt"
         paths[rate].write_bytes(format_event_lines(make_scene(
             "dynamic_object_1", noise_hz=rate, seed=4, duration_s=0.3).events()))
@@ -830,10 +838,10 @@ def test_quiet_small_frame_is_binned(tmp_path, capsys):
     assert len(notes) == 1 and "a 240 x 180 frame" in notes[0], notes
     assert "support filter" not in notes[0], notes
     assert (binning, support) == ([2, 1], [1, 0]), (binning, support)  # default, dissertation
-    notes, binning, support = run(paths[0.3])
+    notes, binning, support = run(paths[0.65])
     assert len(notes) == 1 and "with the support filter k = 2" in notes[0], notes
     assert (binning, support) == ([2, 1], [2, 0]), (binning, support)
-    assert run(paths[0.3], "--support", "1")[1:] == ([1, 1], [1, 1])  # both runs k = 1
+    assert run(paths[0.65], "--support", "1")[1:] == ([1, 1], [1, 1])  # both runs k = 1
     for extra in (("--no-binning-auto",), ("--binning", "1")):
         assert run(paths[0.1], *extra)[:2] == ([], [1, 1]), extra
     assert run(paths[0.9])[:2] == ([], [1, 1])
@@ -868,6 +876,7 @@ def test_motion_modes_on_the_golden_engine_equal_the_rtl_twin(tmp_path, monkeypa
 
 @pytest.mark.parametrize("extra, needle", [
     ((), "both modes need the same morphology (still 'close_open', rotating 'open')"),
+    (("--profile", "default"), "the profile 'default' has its own ego-motion modes"),
     (("--morphology", "open", "--erode-rank", "12", "--warp-reference", "start",
       "--motion-set", "support=1", "--motion-two-sided"), "the two-sided test, the view clip"),
 ])

@@ -236,8 +236,9 @@ def test_per_window_lengths_scale_tau_and_split_the_stream():
 
 
 def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration():
-    from evcollide.golden.params import profile
-    p = profile("modes")
+    from evcollide.golden.params import PROFILES, profile
+    p = profile("default")
+    assert PROFILES["modes"] is PROFILES["default"]     # its name in session 10
     assert p.has_modes and p.window_lengths == (20_000, 50_000)
     still, rot = p.for_mode(False), p.for_mode(True)
     assert not still.has_modes and not rot.has_modes
@@ -255,7 +256,7 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     assert (cfg.time_shift, cfg.mult_bits, cfg.dt_bits) == (20, 17, 16)
     for w in (20_000, 50_000):
         assert ((w - 1) * cfg.time_mult_of(w)) >> cfg.time_shift == (1 << cfg.time_bits) - 1
-    assert profile("default").window_lengths == (50_000, 50_000)
+    assert profile("still").window_lengths == (50_000, 50_000)
     assert not PipelineConfig.from_params(p.replace(moving_erode_rank=8), (240, 180)
                                           ).per_window_rank
 

@@ -74,11 +74,13 @@ def test_sensor_matrix_uncalibrated_gyro(tmp_path):
 
 def test_sensor_matrix_far_person_binned(tmp_path):
     # a person at 12 m on a quiet DAVIS240 (10 x 34 px, 1 px of motion per window): binning
-    # 1 leaves a 1-2 px outline that the 4x4 opening removes; the quiet small frame is binned
-    # 2 x 2 (--binning-auto, a note says so) and the person is found
+    # 1 leaves a 1-2 px outline that the default's 8-of-16 erosion keeps in parts (the
+    # `still` profile's full erosion removes it); the quiet small frame is binned 2 x 2
+    # (--binning-auto, a note says so) and the person is found whole
     r = _one(tmp_path, "davis240", "far", "0.5")
     d, b1 = r["default"], r["default_bin1"]
     assert d["binning"] == 2 and b1["binning"] == 1, (d, b1)
     assert d["found"] >= 0.9 and d["false_alarm_rate"] <= 0.05, d
-    assert b1["found"] < 0.7, b1
+    assert d["precision"] >= 0.9 and d["recall"] >= 0.9, d
+    assert b1["found"] >= 0.9 and b1["precision"] < d["precision"], b1
     assert any("binning 2 x 2" in n for n in r["notes"]), r["notes"]
