@@ -335,9 +335,9 @@ BINNING_AUTO_MAX_PX = 640
 
 @dataclass(frozen=True)
 class NoiseLimits:
-    """The background activity (Hz per pixel, a still 240 x 180 scene, no false alarm in 20
-    windows) one mask chain holds with the support filter at k = 1 and k = 2, at binning 1 and
-    2 x 2: the automatic choices' thresholds (docs/evaluation.md, "Background activity")."""
+    """The background activity (Hz per pixel) one mask chain holds with the support filter at
+    k = 1 and k = 2, at binning 1 and 2 x 2, with no false alarm in 20 windows of a still
+    scene: the automatic choices' thresholds (docs/evaluation.md, "Background activity")."""
     k1: float
     k2: float
     binned_k1: float
@@ -346,9 +346,10 @@ class NoiseLimits:
 
 #: The rank-erosion opening of the default (an erosion below 16 of 16, no closing) holds about
 #: twice the noise of the `still` profile's closing then opening, whose limits every other
-#: chain takes: the highest rate of ``scripts/noise_limits.py`` with no false alarm
-#: (docs/evaluation.md, "Background activity").
-NOISE_LIMITS_RANK_OPEN = NoiseLimits(k1=2.5, k2=4.0, binned_k1=0.5, binned_k2=0.7)
+#: chain takes. The highest rate of ``scripts/noise_limits.py`` with no false alarm on
+#: 240 x 180, 640 x 480 and 1280 x 720 frames (binned: 240 x 180 and 346 x 260; the larger
+#: frame holds less, having more places for noise to pile up).
+NOISE_LIMITS_RANK_OPEN = NoiseLimits(k1=2.0, k2=3.0, binned_k1=0.3, binned_k2=0.6)
 NOISE_LIMITS_CLOSE_OPEN = NoiseLimits(k1=1.2, k2=3.0, binned_k1=0.15, binned_k2=0.5)
 
 
@@ -605,10 +606,10 @@ def cmd_verilog(args) -> int:
     if args.preset not in HW_PRESETS:
         raise InputError.option("--preset", f"must be one of {', '.join(HW_PRESETS)}, not "
                                 f"{args.preset!r}")
-    prof = PROFILES[args.profile]
-    cfg = PipelineConfig.preset(args.preset, window_us=prof.window_us, score=prof.score,
-                                count_min=prof.count_min, morphology=prof.morphology,
-                                support=prof.support)
+    w, h, b = HW_PRESETS[args.preset]
+    # everything of the profile the hardware implements (per-window lengths and erosion
+    # ranks, the warp's reference and order), as `build` and `cosim` configure it
+    cfg = PipelineConfig.from_params(PROFILES[args.profile].replace(binning=b), (w, h))
     info = export_verilog(cfg, Path(args.output))
     print(f"wrote {args.output}: module {info['module']}, {len(info['ports'])} ports "
           f"(docs/hardware.md lists them)")

@@ -6,7 +6,7 @@ including ones we do not hold. We hold one (the DVXplorer person). This script m
 others a user would bring, as far as a simulator can: per sensor (frame, focal length in
 pixels, file format), static-camera scenes at the scale that sensor sees them (a person
 walking at 4 m, a slow one at 6 m, a ball thrown at 3 m, two people crossing, the walker with
-1 Hz and with 2 Hz per pixel of background activity, a person far away at 12 m, a faint one
+1 Hz, 2 Hz and 3 Hz per pixel of background activity, a person far away at 12 m, a faint one
 (clothes of low contrast against the background), the walker with an uncalibrated gyro
 reading 2 deg/s at rest, the walker beside a lamp flickering at 100 Hz, and the walker in a
 room whose lamps flicker at 120 Hz with the light of a sine), rendered by
@@ -16,7 +16,7 @@ gyro beside them as ``t_us gx gy gz`` text. Each file then goes through what a u
 ``evcollide evaluate --recording FILE --imu FILE.imu.txt --profile default,dissertation``:
 the reader of its format, the event truth (``host/realtruth.py``) and the metrics; the event
 truth is also scored against the scene's exact boxes (``event_truth_vs_exact``).
-Variants: ``walk_2hz`` also with ``--no-support-auto``, ``walk_bias`` with ``--gyro-bias
+Variants: ``walk_3hz`` also with ``--no-support-auto``, ``walk_bias`` with ``--gyro-bias
 none``, ``far`` with ``--no-binning-auto``, ``walk_lit`` with ``--flicker-filter none``, every
 scene with ``--support 2`` (``--support2``).
 
@@ -80,7 +80,7 @@ def _person(f, depth_m, speed_mps, x_frac, y_frac, direction, sensor, li=0.9):
 def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]:
     """The scene's objects at sensor ``s``'s scale, and its noise rate per pixel (Hz)."""
     f = s.focal_px
-    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_bias", "walk_flicker",
+    if scene in ("walk", "walk_noisy", "walk_2hz", "walk_3hz", "walk_bias", "walk_flicker",
                  "walk_lit"):
         objs = (_person(f, 4.0, 1.4, 0.25, 0.5, 1.0, s),)
     elif scene == "far":
@@ -99,12 +99,12 @@ def scene_objects(scene: str, s: Sensor) -> tuple[tuple[ObjectSpec, ...], float]
                 _person(f, 7.0, 1.0, 0.85, 0.55, -1.0, s, li=-0.9))
     else:
         raise ValueError(scene)
-    noise = {"walk_noisy": 1.0, "walk_2hz": 2.0}.get(scene, 0.1)
+    noise = {"walk_noisy": 1.0, "walk_2hz": 2.0, "walk_3hz": 3.0}.get(scene, 0.1)
     return objs, noise
 
 
-SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz", "walk_bias",
-          "walk_flicker", "walk_lit")
+SCENES = ("walk", "slow", "ball", "two", "walk_noisy", "far", "faint", "walk_2hz", "walk_3hz",
+          "walk_bias", "walk_flicker", "walk_lit")
 
 #: The gyro's zero-rate offset (rad/s, IMU frame): the synthetic default (0.6 deg/s), and an
 #: uncalibrated MEMS gyro's 2 deg/s for ``walk_bias``.
@@ -292,7 +292,7 @@ def main(argv=None) -> int:
             for run in doc["runs"]:
                 row[run["profile"]] = _figures(run["recordings"][str(path)])
                 row.setdefault("notes", []).extend(run["notes"])
-            variants = {"walk_2hz": [("default_k1", ("--no-support-auto",))],
+            variants = {"walk_3hz": [("default_k1", ("--no-support-auto",))],
                         "walk_bias": [("default_raw_gyro", ("--gyro-bias", "none"))],
                         "far": [("default_bin1", ("--no-binning-auto",))],
                         "walk_lit": [("default_no_flicker_filter", ("--flicker-filter", "none"))]}

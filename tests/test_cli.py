@@ -333,6 +333,8 @@ def test_verilog_command_writes_the_top_level(capsys, tmp_path):
     assert rc == 0, err
     src = out.read_text()
     assert "module evcollide_davis240" in src
+    # the default profile's hardware: per-window lengths (the WindowClock's length FIFO)
+    assert "len_fifo" in src
     expect_error(capsys, "option --preset", "verilog", "--preset", "vga", "-o", out)
 
 

@@ -778,7 +778,7 @@ def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
     from evcollide.host.convert import format_event_lines
     from evcollide.host.scenarios import make_scene
     paths = {}
-    for rate in (0.1, 2.0, 4.0):
+    for rate in (0.1, 1.5, 4.0):
         paths[rate] = tmp_path / f"noise_{rate}.txt"
         paths[rate].write_bytes(format_event_lines(make_scene(
             "static", noise_hz=rate, seed=4, duration_s=0.3).events()))
@@ -798,13 +798,13 @@ def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
     assert rec["false_alarm_rate"] == 0.0 and rec["support"] == 2, rec
     assert rec["noise_hz"] == pytest.approx(est, abs=0.05), rec
     kept, rec1 = notes(4.0, "--no-support-auto")
-    assert len(kept) == 1 and "--support 2 holds about 4 Hz" in kept[0], kept
+    assert len(kept) == 1 and "--support 2 holds about 3 Hz" in kept[0], kept
     assert rec1["false_alarm_rate"] > 0.5 and rec1["support"] == 1, rec1
     given, _ = notes(4.0, "--support", "1")
     assert "--support 2 holds" in given[0], given
-    # 2 Hz: the default's k = 1 holds it, the `still` profile's does not
-    assert notes(2.0)[0] == [], notes(2.0)
-    still, rec2 = notes(2.0, "--profile", "still")
+    # 1.5 Hz: the default's k = 1 holds it, the `still` profile's does not
+    assert notes(1.5)[0] == [], notes(1.5)
+    still, rec2 = notes(1.5, "--profile", "still")
     assert len(still) == 1 and "k = 1 holds about 1.2 Hz" in still[0], still
     assert rec2["support"] == 2 and rec2["false_alarm_rate"] == 0.0, rec2
     # detect: the same choice, in its note and its JSON summary
@@ -816,13 +816,13 @@ def test_noisy_recording_raises_the_support_filter(tmp_path, capsys):
 
 def test_quiet_small_frame_is_binned(tmp_path, capsys):
     # a quiet 240 x 180 still scene written as a recording: the default's run bins 2 x 2 (a
-    # note says so, JSON "binning": 2); at 0.65 Hz with the support filter k = 2 too (unless
+    # note says so, JSON "binning": 2); at 0.45 Hz with the support filter k = 2 too (unless
     # --support is given); --no-binning-auto, --binning 1, a noisier recording, a 640-wide
     # frame and the dissertation profile keep binning 1
     from evcollide.host.convert import format_event_lines
     from evcollide.host.scenarios import make_scene
     paths = {}
-    for rate in (0.1, 0.65, 0.9):
+    for rate in (0.1, 0.45, 0.9):
         paths[rate] = tmp_path / f"n_{rate}.txt"
         paths[rate].write_bytes(format_event_lines(make_scene(
             "dynamic_object_1", noise_hz=rate, seed=4, duration_s=0.3).events()))
@@ -838,10 +838,10 @@ def test_quiet_small_frame_is_binned(tmp_path, capsys):
     assert len(notes) == 1 and "a 240 x 180 frame" in notes[0], notes
     assert "support filter" not in notes[0], notes
     assert (binning, support) == ([2, 1], [1, 0]), (binning, support)  # default, dissertation
-    notes, binning, support = run(paths[0.65])
+    notes, binning, support = run(paths[0.45])
     assert len(notes) == 1 and "with the support filter k = 2" in notes[0], notes
     assert (binning, support) == ([2, 1], [2, 0]), (binning, support)
-    assert run(paths[0.65], "--support", "1")[1:] == ([1, 1], [1, 1])  # both runs k = 1
+    assert run(paths[0.45], "--support", "1")[1:] == ([1, 1], [1, 1])  # both runs k = 1
     for extra in (("--no-binning-auto",), ("--binning", "1")):
         assert run(paths[0.1], *extra)[:2] == ([], [1, 1]), extra
     assert run(paths[0.9])[:2] == ([], [1, 1])

@@ -16,7 +16,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "sensor_matrix.py"
 def test_sensor_matrix_formats_and_criterion(tmp_path):
     out = tmp_path / "m.json"
     argv = [sys.executable, str(SCRIPT), "--sensor", "davis240", "--sensor", "davis346",
-            "--sensor", "gen3", "--sensor", "gen4", "--scene", "walk", "--scene", "walk_2hz",
+            "--sensor", "gen3", "--sensor", "gen4", "--scene", "walk", "--scene", "walk_3hz",
             "--duration", "0.3", "--out", str(tmp_path / "files"), "--json", str(out),
             "--support2"]
     p = subprocess.run(argv, capture_output=True, text=True, timeout=600)
@@ -37,8 +37,12 @@ def test_sensor_matrix_formats_and_criterion(tmp_path):
         if scene == "walk":
             assert noisy == [], (where, noisy)
         else:
-            # 2 Hz per pixel: beyond k = 1; the run estimates it and takes k = 2
+            # 3 Hz per pixel: beyond what the default's k = 1 holds (about 2 Hz); the run
+            # estimates it and takes k = 2, without which the larger frames (more places for
+            # noise to pile up) have false alarms
             assert any("support filter k = 2" in n for n in noisy), (where, r["notes"])
+            if sensor in ("gen3", "gen4"):
+                assert r["default_k1"]["false_alarm_rate"] > 0.05, (where, r["default_k1"])
 
 
 def _one(tmp_path, sensor: str, scene: str, duration: str) -> dict:
