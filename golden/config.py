@@ -898,7 +898,7 @@ RK3_SPAN_US = 10_000
 def default_warp_order(span_us: int) -> int:
     """The default integration order for a warp span (:func:`_warp_span`): Kutta's RK3 up to
     :data:`RK3_SPAN_US` (>= 99.87 % identical pixels at 10 rad/s on every preset), the
-    classic RK4 beyond (at a 25 ms span, the default profile's 50 ms window warped to its
+    classic RK4 beyond (at a 25 ms span, the `still` profile's 50 ms window warped to its
     centre, RK3 gives 96.7 % at HD and 99.05 % at davis346, RK4 >= 99.88 %:
     docs/fixed-point.md, 'Warp reference')."""
     return 3 if int(span_us) <= RK3_SPAN_US else 4

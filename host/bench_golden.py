@@ -160,7 +160,7 @@ def bench_golden(quick: bool = False, seed: int = 0, data: str | Path | None = N
     out["golden_dense_window_ms"] = {p: _window_ms(p, n_dense, max(2, repeats // 2), seed)
                                      for p in PRESETS}
     out["golden_hd_window_ms"] = out["golden_window_ms"]["hd"]
-    # The default profile's hardware: 50 ms windows, centre reference, RK4.
+    # The default profile's hardware: windows of up to 50 ms (per-window lengths), RK4.
     dp = profile("default")
     dcfg = PipelineConfig.from_params(dp, cam)
     dgp = GoldenPipeline(dcfg)

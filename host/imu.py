@@ -13,8 +13,10 @@ Two modes:
   the window starts (one window of lag).
 
 Gyro bias (:func:`still_bias`): MEMS gyros read a zero-rate offset of up to a few deg/s until
-calibrated, and recordings store the raw reading. The default profile's gate closes at 0.04
-rad/s (2.3 deg/s), so an uncalibrated offset of that size blinds it on a still camera. When a
+calibrated, and recordings store the raw reading. The default profile's still windows keep
+every pixel with an event only while ``-1 + 50 |w|`` stays low, and from 0.04 rad/s (2.3 deg/s)
+its windows are the rotating mode's (20 ms, the time test), so an uncalibrated offset of that
+size blinds it on a still camera. When a
 recording's IMU is still over its first second (every 20 ms block mean within 0.01 rad/s of
 every other, per axis) and its median rate is at most 0.06 rad/s, that median is taken as the
 bias and subtracted (``--gyro-bias auto``, the default for recordings). When the first second

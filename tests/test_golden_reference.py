@@ -91,6 +91,32 @@ def test_centre_reference_holds_long_windows(preset):
     assert rate[("centre", 4)] >= 0.999, rate
 
 
+@pytest.mark.parametrize("preset", list(CAMERAS))
+def test_default_profile_warps_its_rotating_windows_from_the_start(preset):
+    """The default profile's rotating windows (ego-motion modes): 20 ms warped from the window
+    start by the RK4 its 50 ms still windows select; at 10 rad/s the span (0.2 rad) is below
+    the 0.25 rad of `still`'s centred 50 ms windows, and >= 99.9 % of the events land on the
+    exact pixel, never more than 1 px away (docs/fixed-point.md, 'Warp reference')."""
+    from evcollide.golden.params import profile
+    cam, b = CAMERAS[preset]
+    cfg = PipelineConfig.from_params(profile("default", binning=b), cam)
+    assert (cfg.warp_origin_us, cfg.warp_order, cfg.window_min_us) == (0, 4, 20_000), cfg
+    rng = np.random.default_rng(23)
+    n = 40_000
+    x, y = rng.integers(0, cam.width, n), rng.integers(0, cam.height, n)
+    dt = rng.integers(0, 20_000, n)
+    w = np.array([2.0, -3.0, 1.0]) * (10 / np.sqrt(14))
+    r = WarpUnit(cfg).warp(x, y, dt, quantise_coeffs(cfg, w, cam))
+    fx, fy = warp_pinhole(x, y, dt * 1e-6, w, cam)
+    rx, ry = np.rint(fx), np.rint(fy)
+    inside = (rx >= 0) & (rx < cam.width) & (ry >= 0) & (ry < cam.height)
+    same = float(np.mean(((r.x == rx) & (r.y == ry))[inside]))
+    far = np.maximum(np.abs(r.x - rx), np.abs(r.y - ry))[inside]
+    print(f"{preset}: {100 * same:.3f} % identical, max {far.max()} px, "
+          f"{100 * inside.mean():.1f} % in frame")
+    assert far.max() <= 1 and same >= 0.999, (preset, same, far.max())
+
+
 def test_warp_order_choice():
     """Why RK3 is the default: at 10 rad/s on the HD camera, Euler and RK2 miss the target of
     99 % identical pixels that RK3 meets (docs/fixed-point.md, 'Warp order')."""
