@@ -163,13 +163,12 @@ class EventPipeline(wiring.Component):
         wiring.connect(m, in_fifo.o_stream, clock.i_stream)
         wiring.connect(m, clock.o_stream, warp.i_stream)
         if cfg.variable_windows:
-            # Per-window lengths: each coefficient set is forked, its ``len`` into a FIFO of the
-            # WindowClock (which needs window k+1's length at window k's close), the whole set
-            # into the WarpUnit's buffers; a set is taken when both have room. Three entries
-            # (a SyncFIFOBuffered of two has a one-entry FIFO inside, whose pointers are
-            # zero-width vectors that Verilator's lint rejects); the WarpUnit's buffers bound
-            # the sets in flight either way.
-            m.submodules.len_fifo = len_fifo = StreamFIFO(self._lay.window_len, 3)
+            # Per-window lengths: each coefficient set is forked, its ``len`` into a two-entry
+            # FIFO of the WindowClock (which needs window k+1's length at window k's close),
+            # the whole set into the WarpUnit's buffers; a set is taken when both have room.
+            # (Three entries would place the board build differently: 97.5 MHz against 101.6,
+            # docs/board.md "Session 11".)
+            m.submodules.len_fifo = len_fifo = StreamFIFO(self._lay.window_len, 2)
             ic, lf = self.i_coeff, len_fifo.i_stream
             m.d.comb += [
                 warp.i_coeff.payload.eq(ic.payload),

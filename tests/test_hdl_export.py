@@ -50,10 +50,32 @@ def verilator():
     return env
 
 
+#: Amaranth keeps zero-width signals (the read and write pointers of a one-entry SyncFIFO, the
+#: inner FIFO of a two-entry SyncFIFOBuffered), which Yosys writes as ``wire [-1:0] name;``
+#: declarations that nothing reads or drives; Verilator calls their range ascending
+#: (ASCRANGE). Waived for exactly that declaration; an ASCRANGE anywhere else fails.
+ZERO_WIDTH_DECL = re.compile(r"^\s*wire \[-1:0\] [\\\w$.]+;\s*$")
+
+
 def lint(path: Path, env) -> subprocess.CompletedProcess:
+    text = path.read_text().splitlines()
     args = ["verilator", "--lint-only", "-Wall"] + [f"-Wno-{w}" for w in sorted(WAIVERS)]
-    return subprocess.run(args + [str(path)], capture_output=True, text=True, env=env,
-                          cwd=path.parent)
+    r = subprocess.run(args + [str(path)], capture_output=True, text=True, env=env,
+                       cwd=path.parent)
+    if "%Warning-ASCRANGE" not in r.stderr:
+        return r
+    # drop the ASCRANGE warnings (each with its context lines) of zero-width declarations
+    kept, skip = [], False
+    for line in r.stderr.splitlines(keepends=True):
+        if line.startswith("%"):
+            m = re.match(r"%Warning-ASCRANGE: [^:]+:(\d+):", line)
+            skip = bool(m) and bool(ZERO_WIDTH_DECL.match(text[int(m.group(1)) - 1]))
+        if not skip and not line.startswith("%Error: Exiting due to"):
+            kept.append(line)
+    rest = "".join(kept)
+    rc = 1 if ("%Warning" in rest or "%Error" in rest) else 0
+    return subprocess.CompletedProcess(r.args, rc if r.returncode else r.returncode,
+                                       r.stdout, rest)
 
 
 def export_and_lint(config, tmp_path):
