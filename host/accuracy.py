@@ -174,7 +174,10 @@ def compare_engines(recording: Recording, camera: Camera, omega_source: OmegaSou
     for fo in run(recording, camera, omega_source, cfg, keep_events=True):
         ev, om = fo.raw_events, np.asarray(fo.omega, dtype=np.float64)
         win = Window(fo.index, fo.t_start_us, fo.t_end_us, ev)
-        go = engine.process(win, om)
+        # ego-motion modes: the window's own mode, as host.pipeline.run gives the float engine
+        mode = fo.extra.get("mode")
+        go = engine.process(win, om, params=(params.for_mode(mode == "rotating")
+                                             if mode is not None else None))
         # The same clustering call as host.pipeline.run makes for every engine.
         go.detections = cluster_mask(go.mask, eps=params.eps, min_samples=params.min_samples,
                                      min_extent=params.min_extent, method=cluster_method,

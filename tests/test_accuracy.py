@@ -103,6 +103,28 @@ def test_golden_side_equals_the_runner(fast_scene):
         assert np.allclose(r["omega"], o.omega), f"window {o.index}: omega"
 
 
+def test_default_profile_modes_match_the_runner():
+    """The default profile (ego-motion modes) on a rotating scene: compare_engines gives the
+    golden engine each window's mode, as run(engine="golden") does; the two agree window by
+    window and the golden model meets the acceptance against the float reference."""
+    from evcollide.host.scenarios import make_scene
+    scene = make_scene("dynamic_1", seed=3, duration_s=0.1)
+    rec, cam = accuracy._Materialised(scene), scene.camera()
+    params = gparams.profile("default")
+    res = compare_engines(rec, cam, OmegaSource(cam, imu=rec.imu(), window_us=10_000),
+                          params)
+    outs = list(run(rec, cam, OmegaSource(cam, imu=rec.imu(), window_us=10_000),
+                    RunConfig(params, "pinhole", "golden")))
+    assert len(outs) == res["windows"] == 5, (len(outs), res["windows"])   # 20 ms windows
+    assert {o.extra["mode"] for o in outs} == {"rotating"}
+    assert res["windows_nonempty"] >= 3, res["windows_nonempty"]
+    for r, o in zip(res["per_window"], outs):
+        assert o.t_end_us - o.t_start_us == 20_000 and r["index"] == o.index, o.index
+        assert r["mask_pixels_golden"] == int(np.count_nonzero(o.mask)), o.index
+        assert r["detections_golden"] == len(o.detections), o.index
+    assert_meets(res, "dynamic_1, default profile")
+
+
 def test_windows_limit_and_warp_none(fast_scene):
     """``windows`` limits the run; with warp none both sides keep every event in place."""
     rec, cam = fast_scene
