@@ -905,3 +905,19 @@ def test_modes_profile_refuses_the_adaptive_window(capsys):
                "modes", "--adaptive-window", "1000"])
     err = capsys.readouterr().err
     assert rc == 2 and "cannot be combined with a profile with ego-motion modes" in err, err
+
+
+def test_noise_limits_follow_the_mask_chain():
+    # the automatic support filter and binning take the limits of the run's chain: the
+    # default's rank-erosion opening holds more noise than a closing or a full erosion
+    from evcollide.golden.params import profile
+    from evcollide.host.cli import (NOISE_LIMITS_CLOSE_OPEN, NOISE_LIMITS_RANK_OPEN,
+                                    noise_limits)
+    assert noise_limits(profile("default")) is NOISE_LIMITS_RANK_OPEN
+    for name in ("still", "dissertation", "rotating"):
+        assert noise_limits(profile(name)) is NOISE_LIMITS_CLOSE_OPEN, name
+    assert noise_limits(profile("default", erode_rank=16, moving_erode_rank=16)) \
+        is NOISE_LIMITS_CLOSE_OPEN
+    for lim in (NOISE_LIMITS_RANK_OPEN, NOISE_LIMITS_CLOSE_OPEN):
+        assert lim.binned_k1 < lim.binned_k2 <= lim.k1 < lim.k2, lim
+    assert NOISE_LIMITS_RANK_OPEN.k1 > NOISE_LIMITS_CLOSE_OPEN.k1
