@@ -223,9 +223,10 @@ class AlgorithmParams:
 PROFILES: dict[str, AlgorithmParams] = {
     "dissertation": AlgorithmParams(),
     # docs/evaluation.md, "The default profile" (the default of sessions 2-10, `still` since
-    # session 11): a static-camera detector with an ego-motion gate. 50 ms windows; the time test at b = -1 keeps every pixel with an event while the
-    # camera is still, and b + a|omega| rises with the rotation rate (0.2 at 0.024 rad/s; 1, i.e.
-    # nothing kept, from 0.04 rad/s = 2.3 deg/s), because no setting of these levers separates
+    # session 11): a static-camera detector with an ego-motion gate. 50 ms windows; the time
+    # test at b = -1 keeps every pixel with an event while the camera is still, and b + a|omega|
+    # rises with the rotation rate (0.2 at 0.024 rad/s; 1, i.e. nothing kept, from 0.04 rad/s
+    # = 2.3 deg/s), because no setting of these levers separates
     # the presets' slow objects from a compensated rotating background; 4x4 closing then
     # opening; DBSCAN eps 20 px (the published 50 px merges objects on a 240 x 180 frame);
     # events warped to the window's centre (halves the longest warp; with RK4 for the 25 ms

@@ -4,10 +4,10 @@
 over its first second and raise the support filter from k = 1 to 2 (``--support-auto``) or bin
 a small frame 2 x 2 (``--binning-auto``) when the chain holds that noise
 (``host.cli.noise_limits``). This script measures those limits: a still scene (240 x 180 unless
-``--frame``) with nothing moving and uniform background activity at each rate, written as a recording in the
-dissertation's text format, run through ``evaluate --recording`` for each profile, support
-filter and binning with the automatic choices off; the figure is the fraction of windows with
-a detection (every detection is a false alarm: nothing moves).
+``--frame``) with nothing moving and uniform background activity at each rate, written as a
+recording in the dissertation's text format, run through ``evaluate --recording`` for each
+profile, support filter and binning with the automatic choices off; the figure is the fraction
+of windows with a detection (every detection is a false alarm: nothing moves).
 
     python scripts/noise_limits.py [--rate HZ ...] [--profile NAME ...] [--support K ...]
         [--binning B ...] [--duration 1] [--frame 240x180] [--seed 7] [--json OUT]

@@ -201,8 +201,8 @@ COCOTB_CASES = {
     "top_16x12_open": (_top(_SMALL), "evcollide.sim.tb_pipeline",
                        {"config": _SMALL, "scene_windows": 8, "scene_pixels": False},
                        r"^(?!.*test_recordings).*$"),
-    # binned 2x2, the `still` profile's chain (support filter, closing, opening), other widths (T = 9,
-    # C = 3: saturation at 7),
+    # binned 2x2, the `still` profile's chain (support filter, closing, opening), other widths
+    # (T = 9, C = 3: saturation at 7),
     # bank blocks of 64 and 128 cells in two lanes (block multiplexers)
     "top_32x24_bin2_close_open": (_top(_BINNED, small_blocks=True),
                                   "evcollide.sim.tb_pipeline",
