@@ -157,13 +157,11 @@ def _top(config: dict, small_blocks: bool = False):
     of the cell) and 128 cells (the rest), so a small frame spans several blocks of two lanes
     and the block multiplexers are exercised."""
     def export(path):
-        from evcollide.golden.config import PipelineConfig
         from evcollide.hdl.layouts import layouts
 
+        from .stimulus import spec_config
         from .verilog import export_top
-        c = dict(config)
-        preset = c.pop("preset", None)
-        cfg = PipelineConfig.preset(preset, **c) if preset else PipelineConfig(**c)
+        cfg = spec_config(config)
         args = {}
         if small_blocks:
             args["lanes"] = ((64, 8), (128, layouts(cfg).cell_bits - 8))
@@ -189,6 +187,8 @@ _BINNED = {"width": 32, "height": 24, "binning": 2, "window_us": 4000,
            "morphology": "close_open", "support": 1, "time_bits": 9, "count_bits": 3}
 _WARP = {"width": 31, "height": 23, "binning": 2, "window_us": 2000}
 _D240 = {"preset": "davis240", "morphology": "close_open", "support": 1}
+#: The default profile's hardware at davis240's frame, as `evcollide build` elaborates it.
+_D240_DEFAULT = {"profile": "default", "frame": [240, 180]}
 #: The modes profile's hardware on a small frame: per-window lengths (800 to 2000 us) and
 #: per-window ranks of the opening's rank erosion, after the support filter.
 _MODES = {"width": 16, "height": 12, "window_us": 2000, "window_min_us": 800,
@@ -215,6 +215,16 @@ COCOTB_CASES = {
                       "recording_windows": 1},
                      r"(test_scene/idle=(none/backpressure=none|random/backpressure=random)"
                      r"|test_recordings/idle=cycle/backpressure=random)$"),
+    # the default profile at davis240's full frame (RK4 warp from the window start, per-window
+    # lengths and ranks, support filter, rank-erosion opening): a scene under rotation with the
+    # sets its gyro gives (20 ms rotating windows) and windows of real recordings in the still
+    # mode (50 ms)
+    "top_davis240_default": (_top(_D240_DEFAULT), "evcollide.sim.tb_pipeline",
+                             {"config": _D240_DEFAULT, "profile": "default",
+                              "scene": "dynamic_3", "scene_us": 40_000,
+                              "scene_modes": ["rotating"], "recording_windows": 1},
+                             r"(test_scene/idle=(none/backpressure=none|random/backpressure"
+                             r"=random)|test_recordings/idle=cycle/backpressure=random)$"),
     # the WarpUnit alone: coefficients over their whole formats, binned frame with remainder
     "warp_31x23_bin2": (_warp(_WARP), "evcollide.sim.tb_warp", {"config": _WARP}, None),
 }

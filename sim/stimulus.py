@@ -14,6 +14,10 @@ streams are sorted EVENT_DTYPE arrays whose first event opens window 0 at ``t0``
   ``thr_fx`` either side), the case that an off-by-one in a time sum, the mean or the compare
   flips.
 * :func:`window_list`: the :class:`~evcollide.host.windows.Window` list of a stream.
+* :func:`spec_config`: the PipelineConfig a bench names (a profile at a frame, a preset, or
+  fields).
+* :func:`profile_coeff_sets`: the coefficient sets a profile's host gives a stream's windows,
+  each window starting where the one before ended (ego-motion modes: lengths and ranks).
 * :class:`CoeffPlan`: per-window :class:`~evcollide.golden.config.WindowCoeffs`: zero,
   realistic (a pinhole camera at random rates, the config's principal point) or extreme
   (the largest ``a`` and ``c``: everything warps out of frame), and a threshold.
@@ -29,7 +33,35 @@ from evcollide.golden.config import PipelineConfig, WindowCoeffs
 from evcollide.golden.types import Camera, make_events
 
 __all__ = ["random_stream", "pixel_bursts", "sparse_stream", "threshold_ties", "window_list",
-           "CoeffPlan", "config_camera"]
+           "CoeffPlan", "config_camera", "spec_config", "profile_coeff_sets"]
+
+
+def spec_config(fields: dict) -> PipelineConfig:
+    """The PipelineConfig of a bench's ``config`` entry: ``{"profile": NAME, "frame": [w, h]}``
+    is that profile's hardware at that frame, as ``evcollide build`` and ``cosim`` elaborate it
+    (:meth:`PipelineConfig.from_params`); ``{"preset": NAME, ...}`` a preset with the other
+    fields replaced; otherwise the fields themselves."""
+    fields = dict(fields)
+    profile = fields.pop("profile", None)
+    preset = fields.pop("preset", None)
+    if profile is not None:
+        from evcollide.golden.params import PROFILES
+        w, h = fields.pop("frame")
+        cfg = PipelineConfig.from_params(PROFILES[profile], (int(w), int(h)))
+        return cfg.replace(**fields) if fields else cfg
+    return PipelineConfig.preset(preset, **fields) if preset else PipelineConfig(**fields)
+
+
+def profile_coeff_sets(config: PipelineConfig, source, t0: int, t_last: int) -> list:
+    """The coefficient sets ``source(k, t_start_us)`` (a :class:`~evcollide.host.coeffs
+    .CoeffSource`) gives the windows of a stream from ``t0`` to ``t_last``, each window
+    starting where the one before ended (with ego-motion modes a set carries its window's
+    length): what the host sends the pipeline for that stream."""
+    sets, t = [], int(t0)
+    while t <= int(t_last):
+        sets.append(source(len(sets), t))
+        t += config.window_of(sets[-1])
+    return sets
 
 
 def _sorted(t, x, y, p) -> np.ndarray:

@@ -35,8 +35,8 @@ from evcollide.golden.types import make_events
 from evcollide.hdl.codec import coeff_word, event_words, tick_word
 from evcollide.hdl.layouts import ScoreMode
 
-from .stimulus import (CoeffPlan, pixel_bursts, random_stream, sparse_stream,
-                       threshold_ties)
+from .stimulus import (CoeffPlan, config_camera, pixel_bursts, profile_coeff_sets,
+                       random_stream, sparse_stream, spec_config, threshold_ties)
 from .tb_model import PipelineModel
 from .tb_scoreboard import InOrderScoreboard, MaskWordAssembler, compare_windows
 from .tb_stream import PACINGS, ClockPhases, ReadyDriver, StreamDriver, StreamMonitor
@@ -47,9 +47,7 @@ __all__ = ["bench_config", "PipelineBench"]
 def bench_config() -> tuple[PipelineConfig, dict]:
     """The PipelineConfig and the options pytest passed in ``EVCOLLIDE_TB``."""
     spec = json.loads(os.environ.get("EVCOLLIDE_TB", "{}"))
-    fields = dict(spec.get("config", {"width": 16, "height": 12, "window_us": 2000}))
-    preset = fields.pop("preset", None)
-    cfg = PipelineConfig.preset(preset, **fields) if preset else PipelineConfig(**fields)
+    cfg = spec_config(spec.get("config", {"width": 16, "height": 12, "window_us": 2000}))
     return cfg, spec
 
 
@@ -294,32 +292,51 @@ async def test_reset_mid_window(dut, idle, backpressure):
 @cocotb.parametrize(**PACE)
 async def test_scene(dut, idle, backpressure):
     """A synthetic scene (host.scenarios.make_scene, rotating camera) at the config's frame,
-    with the pinhole coefficients of its own IMU."""
-    from evcollide.golden.params import AlgorithmParams
+    with the pinhole coefficients of its own IMU. With a ``profile`` in the bench options the
+    coefficient sets are the ones that profile's host sends (ego-motion modes: each window's
+    length, threshold and erosion rank from the scene's gyro) and the run-time tests are the
+    configuration's; without, fixed windows, threshold 0.1 and the count test at run time."""
+    from evcollide.golden.params import PROFILES, AlgorithmParams
     from evcollide.host.coeffs import CoeffSource
     from evcollide.host.scenarios import make_scene
     cfg, spec = bench_config()
-    # the count test (2 events) at run time: a textured rotating scene then leaves mask pixels
-    # after the opening, which the published time test alone does not
-    tb, seed = await _start(dut, idle, backpressure, "scene", score="time_or_count",
-                            count_min=2)
+    profile = spec.get("profile")
+    if profile is None:
+        # the count test (2 events) at run time: a textured rotating scene then leaves mask
+        # pixels after the opening, which the published time test alone does not
+        tb, seed = await _start(dut, idle, backpressure, "scene", score="time_or_count",
+                                count_min=2)
+        params = AlgorithmParams(window_us=cfg.window_us, threshold=0.1)
+    else:
+        tb, seed = await _start(dut, idle, backpressure, "scene")
+        params = PROFILES[profile]
     fp = cfg.warp.coord_frac
-    n_win = int(spec.get("scene_windows", 3))
+    duration_us = int(spec.get("scene_us", int(spec.get("scene_windows", 3)) * cfg.window_us))
     # one scene for every pacing (the pacing must not change what is checked)
     scene = make_scene(spec.get("scene", "dynamic_3"), seed=int(spec.get("scene_seed", 4)),
-                       duration_s=n_win * cfg.window_us * 1e-6, width=cfg.width,
+                       duration_s=duration_us * 1e-6, width=cfg.width,
                        height=cfg.height, fx=0.8 * cfg.width, fy=0.8 * cfg.width,
                        cx=cfg.cx_fx / (1 << fp), cy=cfg.cy_fx / (1 << fp))
     ev = np.concatenate([c.events for c in scene.chunks()])
     ev = ev[(ev["x"] < cfg.width) & (ev["y"] < cfg.height)]
-    params = AlgorithmParams(window_us=cfg.window_us, threshold=0.1)
     src = CoeffSource(tb.config, params, scene.camera(), imu=scene.imu())
     t0 = int(ev["t"][0])
-    n = tb.send(ev, lambda k: src(k, t0 + k * cfg.window_us))
+    if params.has_modes:
+        sets = profile_coeff_sets(tb.config, src, t0, int(ev["t"][-1]))
+        n = tb.send(ev, sets.__getitem__)
+        assert n == len(sets), (n, len(sets))
+        want = spec.get("scene_modes")
+        if want is not None:
+            got = sorted(set(src.modes.values()))
+            assert got == sorted(want), f"the scene's windows are {got}, not {sorted(want)}"
+    else:
+        n = tb.send(ev, lambda k: src(k, t0 + k * cfg.window_us))
     await tb.drain(n, tb.budget(n, len(ev)))
+    pixels = [len(w.pixels) for w in tb.assembler.windows]
+    dut._log.info(f"scene: {len(ev)} events, {n} windows "
+                  f"({', '.join(src.modes.values()) or 'fixed'}), mask pixels {pixels}")
     if spec.get("scene_pixels", True):
-        assert sum(len(w.pixels) for w in tb.assembler.windows) > 0, \
-            "the scene must produce mask pixels"
+        assert sum(pixels) > 0, "the scene must produce mask pixels"
 
 
 @cocotb.test()
@@ -328,15 +345,29 @@ async def test_recordings(dut, idle, backpressure):
     """The first windows of each real recording pytest named (``recordings``: paths), one
     stream without reset: each recording's events shifted in time so that its first event
     opens a window right after the previous recording's windows (the events, their order and
-    their window-relative times are the recording's own); warp none, run-time count test."""
+    their window-relative times are the recording's own); warp none, run-time count test, or
+    with a ``profile`` in the bench options that profile's sets for a camera at rest (the
+    default's still mode: 50 ms windows, every pixel with an event, the rank-8 opening)."""
     from evcollide.host.readers import open_recording
     cfg, spec = bench_config()
     paths = spec.get("recordings", [])
     assert paths, "pytest must pass the recordings for this test (or filter it out)"
-    tb, seed = await _start(dut, idle, backpressure, "recordings", score="time_or_count",
-                            count_min=2)
+    profile = spec.get("profile")
+    if profile is None:
+        tb, seed = await _start(dut, idle, backpressure, "recordings", score="time_or_count",
+                                count_min=2)
+        coeffs = WindowCoeffs(thr_fx=0)
+    else:
+        # the profile's sets for a camera at rest (no IMU): its still mode, warp none
+        from evcollide.golden.params import PROFILES
+        from evcollide.host.coeffs import CoeffSource
+        tb, seed = await _start(dut, idle, backpressure, "recordings")
+        params = PROFILES[profile]
+        still = CoeffSource(tb.config, params, config_camera(cfg), warp="none")
+        coeffs = still(0, 0)
+        assert not params.has_modes or still.modes[0] == "still", still.modes
     n_win = int(spec.get("recording_windows", 1))
-    W = cfg.window_us
+    W = cfg.window_of(coeffs)
     parts, base = [], 1000
     for path in paths:
         rec = open_recording(path, None)
@@ -349,7 +380,8 @@ async def test_recordings(dut, idle, backpressure):
         parts.append(ev)
         base += n_win * W
     ev = np.concatenate(parts)
-    n = tb.send(ev, WindowCoeffs(thr_fx=0), n_windows=n_win * len(paths))
+    n = tb.send(ev, coeffs, n_windows=n_win * len(paths))
     await tb.drain(n, tb.budget(n, len(ev)))
-    assert sum(len(w.pixels) for w in tb.assembler.windows) > 0, \
-        "the recordings must produce mask pixels"
+    pixels = [len(w.pixels) for w in tb.assembler.windows]
+    dut._log.info(f"recordings: {len(ev)} events, {n} windows of {W} us, mask pixels {pixels}")
+    assert sum(pixels) > 0, "the recordings must produce mask pixels"
