@@ -15,7 +15,8 @@ Formats in one line each (docs/fixed-point.md gives the reasons and the proofs):
 * warp coefficients: signed fixed point, a :class:`CoeffFormat` each, loaded per window
   (:class:`WindowCoeffs`).
 * ``count``: ``C = count_bits`` unsigned, saturating at ``2**C - 1``; ``tsum``: ``C + T`` bits.
-* totals ``N`` (``n_bits``) and ``S`` (``s_bits``) of what was stored.
+* totals ``N`` (``n_bits``) and ``S`` (``s_bits``) of the window's events in the frame,
+  stored or saturated, up to ``2**n_bits - 1`` events (then they stop).
 * ``mean_fx = floor(S * 2**F / N)``: ``T + F`` unsigned; ``thr_fx`` signed ``T + F + 2``;
   ``K_fx = clamp(mean_fx + thr_fx, -1, 2**(T+F) - 1)``: signed ``T + F + 1``.
 
@@ -641,13 +642,15 @@ class PipelineConfig:
 
     @property
     def n_bits(self) -> int:
-        """Width of the window total N (at most ``pixels * count_max``)."""
+        """Width of the window total N, which stops at ``2**n_bits - 1``; wide enough for every
+        event the banks can store (``pixels * count_max``), so up to that many events in a
+        window the mean is exact whatever saturates."""
         return (self.pixels * self.count_max).bit_length()
 
     @property
     def s_bits(self) -> int:
-        """Width of the window total S (at most ``pixels * count_max * (2**T - 1)``)."""
-        return (self.pixels * self.count_max * ((1 << self.time_bits) - 1)).bit_length()
+        """Width of the window total S (at most ``(2**n_bits - 1) * (2**T - 1)``)."""
+        return (((1 << self.n_bits) - 1) * ((1 << self.time_bits) - 1)).bit_length()
 
     @property
     def mean_bits(self) -> int:

@@ -6,7 +6,8 @@ name). Each is usable on its own, on the same inputs an RTL testbench feeds to t
 * :class:`WindowClock`: window index, ``dt`` and ``tau`` of each event.
 * :class:`WarpUnit`: the per-event rotational warp (Euler, RK2 or RK3 in fixed point),
   rounding, out-of-frame drop and binning.
-* :class:`Accumulator`: two banks of saturating ``count`` and ``tsum``, totals ``N`` and ``S``.
+* :class:`Accumulator`: two banks of saturating ``count`` and ``tsum``, totals ``N`` and ``S``
+  of every event in the frame (saturated ones too).
 * :class:`MeanUnit`: ``K_fx`` from the totals and the window's threshold, one division.
 * :class:`Scanner`: the per-pixel test in raster order, clearing the bank.
 * :class:`Support3x3` (when ``config.support`` > 0), :class:`Erode4x4`, :class:`Dilate4x4`:
@@ -441,9 +442,14 @@ class Accumulator:
     and per-bank totals ``N``, ``S`` (the RTL's Accumulator; window ``k`` uses bank ``k % 2``).
 
     An event at address ``addr`` with time ``tau`` is stored iff its pixel's count is below
-    ``2**C - 1``: then ``count += 1``, ``tsum += tau``, ``N += 1``, ``S += tau``. Otherwise it
-    is discarded and counted as saturated: it adds to neither tsum nor the totals, so every
-    mean stays consistent, and ``tsum <= count * (2**T - 1) < 2**(C+T)`` never overflows.
+    ``2**C - 1``: then ``count += 1``, ``tsum += tau``. Otherwise it is discarded from its
+    pixel and counted as saturated; ``tsum <= count * (2**T - 1) < 2**(C+T)`` never overflows.
+    The totals take every event, stored or saturated: ``N += 1``, ``S += tau`` while ``N <
+    2**n_bits - 1`` (then neither changes), so the window's mean is its events' own. (Totals of
+    the stored events only were the rule until session 12: a saturated pixel keeps its first
+    events and drops the late ones, which biased the mean early and let more pixels pass the
+    time test than the float reference's; docs/fixed-point.md, "Totals and saturation".)
+    ``stored`` counts the stored events (the status record's).
     Events are applied in array order across calls (the RTL's read-modify-write order, with
     forwarding to back-to-back events on one pixel), so the first ``2**C - 1`` of a pixel are
     stored. Vectorised: per-pixel counts of a call find the pixels that would overflow; only
@@ -462,6 +468,8 @@ class Accumulator:
         self.tsum = [np.zeros(n, dtype=self.tsum_dtype) for _ in range(2)]
         self.n_total = [0, 0]
         self.s_total = [0, 0]
+        self.n_stored = [0, 0]
+        self._n_max = (1 << config.n_bits) - 1
         self._touched: list[list[np.ndarray]] = [[], []]
         self._scratch = np.zeros(n, dtype=np.int32)   # kept all-zero between calls
 
@@ -486,6 +494,10 @@ class Accumulator:
             raise ValueError(f"tau[{i}] must be in [0, 2**{self.config.time_bits}), "
                              f"not {int(tau[i])}")
         count, tsum = self.count[bank], self.tsum[bank]
+        # The totals take every event (stored or saturated) until N is full, in stream order.
+        room = min(n, self._n_max - self.n_total[bank])
+        self.n_total[bank] += room
+        self.s_total[bank] += int(tau[:room].sum())
         cap = self.config.count_max
         n_sat = 0
         stored = np.ones(n, dtype=bool)
@@ -523,13 +535,17 @@ class Accumulator:
             # width: count stops at cap by construction, tsum <= cap * (2**T - 1).
             np.add.at(count, addr, np.ones(addr.shape[0], dtype=self.count_dtype))
             np.add.at(tsum, addr, tau.astype(self.tsum_dtype))
-        self.n_total[bank] += int(addr.shape[0])
-        self.s_total[bank] += int(tau.sum())
+        self.n_stored[bank] += int(addr.shape[0])
         return AccumulateResult(stored, n_sat)
 
     def totals(self, bank: int) -> tuple[int, int]:
-        """``(N, S)`` of ``bank``: events stored and the sum of their tau."""
+        """``(N, S)`` of ``bank``: its events (stored or saturated, up to ``2**n_bits - 1``)
+        and the sum of their tau."""
         return self.n_total[bank], self.s_total[bank]
+
+    def stored(self, bank: int) -> int:
+        """Events stored in ``bank`` (not saturated)."""
+        return self.n_stored[bank]
 
     def images(self, bank: int) -> tuple[np.ndarray, np.ndarray]:
         """Copies of ``bank``'s count and tsum as (acc_height, acc_width) images in the
@@ -553,6 +569,7 @@ class Accumulator:
         self.tsum[bank] = np.zeros(n, dtype=self.tsum_dtype)
         self.n_total[bank] = 0
         self.s_total[bank] = 0
+        self.n_stored[bank] = 0
         self._touched[bank] = []
         return count.reshape(h, w), tsum.reshape(h, w), touched
 
@@ -561,6 +578,7 @@ class Accumulator:
         self.tsum[bank].fill(0)
         self.n_total[bank] = 0
         self.s_total[bank] = 0
+        self.n_stored[bank] = 0
         self._touched[bank] = []
 
 
@@ -698,8 +716,10 @@ class WindowStatus:
     ``window``: index k; ``events_in``: events that entered the pipeline in the window;
     ``out_of_frame``: dropped by the WarpUnit; ``saturated``: discarded by the Accumulator
     (pixel count full); ``dropped = out_of_frame + saturated`` (all events not stored);
-    ``stored`` (= N) and ``time_total`` (= S); ``mean_fx``, ``k_fx``; ``mask_pixels``: set
-    bits of the output mask. ``events_in == stored + dropped`` unless a counter saturated."""
+    ``stored`` (events stored, N less the saturated ones) and ``time_total`` (= S, the tau sum
+    of every event in the frame, stored or saturated); ``mean_fx``, ``k_fx``; ``mask_pixels``:
+    set bits of the output mask. ``events_in == stored + dropped`` unless a counter
+    saturated."""
 
     window: int
     events_in: int
@@ -833,6 +853,7 @@ class GoldenPipeline:
         tau = self.clock.tau(dt[wr.in_frame], w_k)
         acc = self.accumulator.accumulate(bank, wr.addr, tau, check=False)
         n_total, s_total = self.accumulator.totals(bank)
+        n_stored = self.accumulator.stored(bank)
         mean_fx, k_fx = self.mean_unit.compute(n_total, s_total, coeffs.thr_fx)
         count, tsum, score_mask = self.scanner.scan(self.accumulator, bank, k_fx)
         mask = score_mask
@@ -846,7 +867,7 @@ class GoldenPipeline:
         if not self.morphology:
             mask = score_mask.copy()
         status = self.mask_output.status(k, events.shape[0], wr.out_of_frame, acc.saturated,
-                                         n_total, s_total, mean_fx, k_fx, mask)
+                                         n_stored, s_total, mean_fx, k_fx, mask)
         return GoldenWindow(k, int(t_start_us), count, tsum, score_mask, mask, status, coeffs,
                             wr if trace else None)
 

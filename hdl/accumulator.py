@@ -1,9 +1,11 @@
 """Accumulator: two banks of saturating per-pixel count and time sum, one event a clock.
 
 Golden twin: :class:`evcollide.golden.model.Accumulator`. An event ``(addr, tau)`` of the open
-window is stored iff its pixel's count is below ``2**C - 1``: ``count += 1``, ``tsum += tau``,
-``N += 1``, ``S += tau``; otherwise it is discarded and counted as ``saturated`` (it changes
-neither tsum nor the totals). Events apply in stream order.
+window is stored iff its pixel's count is below ``2**C - 1``: ``count += 1``, ``tsum += tau``;
+otherwise it is discarded from its pixel and counted as ``saturated``. Every event, stored or
+saturated, adds to the totals (``N += 1``, ``S += tau``) until ``N`` reaches ``2**n_bits - 1``
+(then neither changes), so the window's mean is its events' own; ``stored`` counts the stored
+ones for the status record. Events apply in stream order.
 
 Read-modify-write pipeline (one event a clock, free-running; ``R`` = :data:`BANK_LATENCY` = 4,
 the bank's write register adds :data:`BANK_WRITE_LATENCY` = 1, so ``F = R + 3`` = 7 events
@@ -230,17 +232,24 @@ class Accumulator(wiring.Component):
         # ---- totals --------------------------------------------------------------------------
         n_tot = Signal(lay.n_bits)
         s_tot = Signal(lay.s_bits)
+        n_st = Signal(lay.n_bits)
         sat = Signal(lay.status_bits)
-        # any_stored = (n_tot != 0), kept as a flip-flop so the close's hand-off decision does
-        # not wait for a wide compare.
+        # any_stored = (n_tot != 0) and n_full = (n_tot == 2**n_bits - 1), kept as flip-flops so
+        # neither the close's hand-off nor the totals' enable waits for a wide compare.
         any_stored = Signal()
+        n_full = Signal()
         restart = Signal()
         with m.If(restart):
-            m.d.sync += [n_tot.eq(0), s_tot.eq(0), sat.eq(0), any_stored.eq(0)]
-        with m.Elif(stored):
-            m.d.sync += [n_tot.eq(n_tot + 1), s_tot.eq(s_tot + ec["tau"]), any_stored.eq(1)]
-        with m.Elif(ec["valid"]):
-            m.d.sync += sat.eq(sat_add(sat, 1))
+            m.d.sync += [n_tot.eq(0), s_tot.eq(0), n_st.eq(0), sat.eq(0), any_stored.eq(0),
+                         n_full.eq(0)]
+        with m.Else():
+            with m.If(ec["valid"] & ~n_full):
+                m.d.sync += [n_tot.eq(n_tot + 1), s_tot.eq(s_tot + ec["tau"]),
+                             n_full.eq(n_tot == (1 << lay.n_bits) - 2)]
+            with m.If(stored):
+                m.d.sync += [n_st.eq(n_st + 1), any_stored.eq(1)]
+            with m.Elif(ec["valid"]):
+                m.d.sync += sat.eq(sat_add(sat, 1))
 
         # ---- banks ---------------------------------------------------------------------------
         sp = self.scan
@@ -304,6 +313,7 @@ class Accumulator(wiring.Component):
                 o.payload.stalls.eq(stalls),
                 o.payload.n.eq(n_tot),
                 o.payload.s.eq(s_tot),
+                o.payload.stored.eq(n_st),
                 o.payload.mean_fx.eq(0),
                 o.payload.k_fx.eq(0),
                 o.payload.bank.eq(acc_bank),

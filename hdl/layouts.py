@@ -16,8 +16,9 @@ Streams (producer -> consumer):
 * ``warp_item`` (WarpUnit -> Accumulator): events as ``addr, tau``; closes additionally carry
   ``out_of_frame`` and the window's ``thr_fx``.
 * ``window_info`` (Accumulator -> MeanUnit -> Scanner -> MaskOutput): one record per window
-  (its status counters, totals ``n``/``s``, ``bank``, ``empty``, and ``mean_fx``/``k_fx``
-  once the MeanUnit filled them in).
+  (its status counters, totals ``n``/``s`` of every event in the frame, ``stored`` (events
+  stored, not saturated), ``bank``, ``empty``, and ``mean_fx``/``k_fx`` once the MeanUnit
+  filled them in).
 * ``coeffs`` (host -> WarpUnit): one window's six raw warp coefficients and ``thr_fx``; on a
   configuration with per-window lengths also ``len`` (``window_len``: the window's length in
   microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock.
@@ -203,6 +204,7 @@ class Layouts:
             **rank,
             "n": unsigned(self.n_bits),
             "s": unsigned(self.s_bits),
+            "stored": unsigned(self.n_bits),
             "mean_fx": unsigned(self.mean_bits),
             "k_fx": signed(self.k_bits),
             "bank": unsigned(1),

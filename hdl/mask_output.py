@@ -119,7 +119,7 @@ class MaskOutput(wiring.Component):
                     "out_of_frame": info.out_of_frame,
                     "saturated": info.saturated,
                     "dropped": dropped,
-                    "stored": info.n,
+                    "stored": info.stored,
                     "time_total": info.s,
                     "mean_fx": info.mean_fx,
                     "k_fx": info.k_fx,  # signed: sign-extended into the word

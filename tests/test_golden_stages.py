@@ -209,16 +209,35 @@ def test_accumulator_saturation_hand_computed():
     assert r.saturated == 5 and r.stored.tolist() == [True] * 15 + [False] * 5
     assert int(acc.count[0][7]) == 15 and int(acc.tsum[0][7]) == sum(range(100, 115))
     assert acc.touched(0).tolist() == [7]
-    assert acc.totals(0) == (15, sum(range(100, 115)))
+    # The totals take the saturated events too (the window's mean is its events' own).
+    assert acc.totals(0) == (20, sum(range(100, 120))) and acc.stored(0) == 15
     assert acc.totals(1) == (0, 0) and int(acc.count[1].sum()) == 0
-    # Later events of the saturated pixel add nothing, others still accumulate.
+    # Later events of the saturated pixel add nothing to it, others still accumulate.
     r = acc.accumulate(0, np.array([7, 8, 7]), np.array([1, 2, 3]))
     assert r.saturated == 2 and r.stored.tolist() == [False, True, False]
-    assert acc.totals(0) == (16, sum(range(100, 115)) + 2)
+    assert acc.totals(0) == (23, sum(range(100, 120)) + 6) and acc.stored(0) == 16
     count, tsum = acc.images(0)
     assert count.shape == (180, 240) and int(count[0, 7]) == 15 and int(tsum[0, 8]) == 2
     acc.clear(0)
-    assert acc.totals(0) == (0, 0) and int(acc.count[0].max()) == 0
+    assert acc.totals(0) == (0, 0) and acc.stored(0) == 0 and int(acc.count[0].max()) == 0
+
+
+def test_accumulator_totals_stop_when_full():
+    """N stops at 2**n_bits - 1 and S with it (the first events of the window, in order),
+    within a call and across calls; the pixels go on as before."""
+    cfg = PipelineConfig(width=4, height=2, count_bits=2, time_bits=4, window_us=1000)
+    assert cfg.n_bits == (8 * 3).bit_length() == 5          # N stops at 31
+    acc = Accumulator(cfg)
+    addr = np.arange(40) % 8
+    tau = np.arange(40) % 16
+    r = acc.accumulate(0, addr[:20], tau[:20])
+    assert acc.totals(0) == (20, int(tau[:20].sum())) and r.saturated == 0
+    r = acc.accumulate(0, addr[20:], tau[20:])
+    assert acc.totals(0) == (31, int(tau[:31].sum()))
+    assert r.saturated == 40 - 24 and acc.stored(0) == 24
+    split = Accumulator(cfg)
+    split.accumulate(0, addr, tau)
+    assert split.totals(0) == acc.totals(0) and split.stored(0) == 24
 
 
 def test_accumulator_bursts_order_and_chunks():

@@ -97,6 +97,8 @@ def check(wins, results):
         assert int(info.window) == k, f"window {k}: info.window {int(info.window)}"
         assert int(info.n) == n, f"window {k}: N {int(info.n)}, golden {n}"
         assert int(info.s) == s, f"window {k}: S {int(info.s)}, golden {s}"
+        assert int(info.stored) == g.stored(bank), \
+            f"window {k}: stored {int(info.stored)}, golden {g.stored(bank)}"
         assert int(info.saturated) == r.saturated, \
             f"window {k}: saturated {int(info.saturated)}, golden {r.saturated}"
         assert bool(info.empty) == (n == 0), f"window {k}: empty flag {int(info.empty)}"

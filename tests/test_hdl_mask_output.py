@@ -46,9 +46,11 @@ def test_words_match_golden(status_bits):
         oof = int(rng.integers(0, 3 * top if k == 4 else 50))
         sat = int(rng.integers(0, 2 * top if k == 4 else 50))
         n = 0 if empty else int(rng.integers(1, cfg.pixels * cfg.count_max))
-        recs.append({"window": k, "events_in": min(n + oof + sat, top),
+        stored = 0 if empty else int(rng.integers(1, n + 1))
+        recs.append({"window": k, "events_in": min(n + oof, top),
                      "out_of_frame": min(oof, top), "saturated": min(sat, top),
                      "overflow": 3 * k, "stalls": 7 * k, "thr_fx": 0, "n": n,
+                     "stored": stored,
                      "s": int(rng.integers(0, n * 100 + 1)), "mean_fx": int(rng.integers(0, 99)),
                      "k_fx": -1 if k == 1 else int(rng.integers(0, cfg.k_max)), "bank": k % 2,
                      "empty": int(empty)})
@@ -61,7 +63,7 @@ def test_words_match_golden(status_bits):
         mk = np.zeros((6, 8), bool) if mask is None else mask
         exp_px = g.set_pixels(mk)
         assert np.array_equal(w.pixels, exp_px), f"window {k}: pixels differ"
-        st = g.status(k, r["events_in"], r["out_of_frame"], r["saturated"], r["n"], r["s"],
+        st = g.status(k, r["events_in"], r["out_of_frame"], r["saturated"], r["stored"], r["s"],
                       r["mean_fx"], r["k_fx"], mk)
         for _, name in STATUS_WORDS:
             if name is not None:
