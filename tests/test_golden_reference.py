@@ -206,6 +206,41 @@ def test_masks_match_float_reference(preset, windows):
     assert saturated <= 0.01 * events, f"{preset}: {saturated} of {events} events saturated"
 
 
+def test_saturated_pixels_leave_the_mean_and_the_mask_as_the_float_reference_has_them():
+    """A hot pixel firing 300 times in the window's second half saturates (C = 6: 63 stored):
+    the window's mean is still the mean of every event (as the float reference's), so the
+    time test keeps the same pixels. With totals of the stored events only (the rule until
+    session 12) the mean came out early by the 237 late events dropped and the pixels just
+    below the threshold passed in the golden model alone."""
+    cam = Camera(240, 180)
+    params = AlgorithmParams(window_us=20_000, threshold=0.15, morphology="none")
+    cfg = PipelineConfig.from_params(params, cam)
+    assert cfg.count_max == 63
+    rng = np.random.default_rng(12)
+    W, t0 = params.window_us, 40_000
+    n_bg = 20_000
+    bg_t = rng.integers(0, W, n_bg)
+    bg_x, bg_y = rng.integers(0, 240, n_bg), rng.integers(0, 180, n_bg)
+    hot_t = rng.integers(W // 2, W, 300)
+    t = np.concatenate([bg_t, hot_t]) + t0
+    x = np.concatenate([bg_x, np.full(300, 17)])
+    y = np.concatenate([bg_y, np.full(300, 23)])
+    order = np.argsort(t, kind="stable")
+    ev = make_events(t[order], x[order], y[order], np.ones(t.size, dtype=np.int8))
+    zero = np.zeros(3)
+    g = GoldenPipeline(cfg).process_window(ev, 0, t0,
+                                           window_coeffs(cfg, params, cam, zero, "none"))
+    f = process_window(ev, t0, zero, cam, params, warp="none")
+    assert g.status.saturated == 300 - 63 and g.status.stored == ev.size - 237
+    # the golden mean in window units against the float's (tau steps of W / 2**T, floored)
+    T, F = cfg.time_bits, cfg.frac_bits
+    mean_g = g.status.mean_fx / (1 << (T + F))
+    mean_f = f.global_mean_us / W
+    assert abs(mean_g - mean_f) < 1.5 / (1 << T), (mean_g, mean_f)
+    diff = np.count_nonzero(g.score_mask != f.score_mask)
+    assert diff <= 0.002 * np.count_nonzero(f.score_mask), (diff, np.count_nonzero(f.score_mask))
+
+
 # ---- host coefficients --------------------------------------------------------------------------
 
 def test_flow_field_signs_against_pinhole():
