@@ -32,10 +32,11 @@ def window_events(rng, kind, n):
     return addr.astype(np.int64), tau.astype(np.int64)
 
 
-def run_acc(wins, lanes=None, src=None, scan_delay=0, info_pacing=None, bank_primitive="memory"):
+def run_acc(wins, lanes=None, src=None, scan_delay=0, info_pacing=None, bank_primitive="memory",
+            cfg=CFG):
     """Feed windows of (addr, tau); a testbench scanner reads and clears each closed bank."""
-    dut = Accumulator(CFG, lanes=lanes, poison_collisions=True, bank_primitive=bank_primitive)
-    lay = layouts(CFG)
+    dut = Accumulator(cfg, lanes=lanes, poison_collisions=True, bank_primitive=bank_primitive)
+    lay = layouts(cfg)
     items = []
     for k, (addr, tau) in enumerate(wins):
         for a, t in zip(addr, tau):
@@ -53,7 +54,7 @@ def run_acc(wins, lanes=None, src=None, scan_delay=0, info_pacing=None, bank_pri
     async def scanner(ctx):
         sp, o = dut.scan, dut.o_info
         pacing = info_pacing or Pacing.none()
-        P = CFG.pixels
+        P = cfg.pixels
         while len(results) < len(wins):
             for _ in range(pacing.pause()):
                 await ctx.tick()
@@ -83,12 +84,12 @@ def run_acc(wins, lanes=None, src=None, scan_delay=0, info_pacing=None, bank_pri
 
     n_items = len(items)
     run_simulation(dut, [producer, scanner], max_cycles=(n_items + len(wins) *
-                   (CFG.pixels + scan_delay + 40)) * 4, name="accumulator")
+                   (cfg.pixels + scan_delay + 40)) * 4, name="accumulator")
     return results
 
 
-def check(wins, results):
-    g = GoldenAcc(CFG)
+def check(wins, results, cfg=CFG):
+    g = GoldenAcc(cfg)
     bank = 0
     for k, ((addr, tau), (info, count, tsum)) in enumerate(zip(wins, results)):
         r = g.accumulate(bank, addr, tau)
@@ -124,6 +125,22 @@ def test_forwarding_saturation_and_swaps(lanes):
     check(wins, results)
     sats = [int(i.saturated) for i, _, _ in results]
     assert max(sats) > 0, f"no window saturated: {sats}"
+
+
+def test_totals_stop_when_full():
+    """A tiny frame (8 pixels, C = 2: n_bits 5) and windows of 20, 31, 32 and 90 events: the
+    totals N and S stop at 31 events, the RTL's as the golden model's, saturated events
+    counted in them until then, the stored count and the pixels unaffected; the next window
+    starts from zero."""
+    cfg = PipelineConfig(width=4, height=2, count_bits=2, time_bits=4, window_us=1000)
+    assert cfg.n_bits == 5
+    rng = np.random.default_rng(5)
+    wins = [(rng.integers(0, 8, n).astype(np.int64),
+             np.sort(rng.integers(0, 16, n)).astype(np.int64)) for n in (20, 31, 32, 90)]
+    results = run_acc(wins, cfg=cfg)
+    check(wins, results, cfg=cfg)
+    assert [int(i.n) for i, _, _ in results] == [20, 31, 31, 31]
+    assert int(results[3][0].saturated) > 0 and int(results[3][0].stored) <= 24
 
 
 def test_random_input_idles_every_distance():
