@@ -151,10 +151,11 @@ def compare_engines(recording: Recording, camera: Camera, omega_source: OmegaSou
     ``t_start_us``, ``events``, ``omega`` (3,) and ``omega_norm`` rad/s, the per-event
     counts ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``, ``float_nan``,
     ``max_px``, ``iou`` (None when both masks are empty), ``score_iou`` (the same before
-    morphology), ``mask_pixels_float`` / ``_golden``, ``detections_float`` / ``_golden``
-    (counts), ``detections_same``, ``detections_same_pixels``, ``saturated``), the totals
-    ``events``, ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``, ``float_nan``,
-    ``saturated``, ``golden_in_frame``, and ``identical_share``, ``max_px``, ``iou_mean``
+    morphology), ``score_pixels_differ`` / ``mask_pixels_differ`` (pixels set in one engine's
+    score mask / mask only), ``mask_pixels_float`` / ``_golden``, ``detections_float`` /
+    ``_golden`` (counts), ``detections_same``, ``detections_same_pixels``, ``saturated``), the
+    totals ``events``, ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``,
+    ``float_nan``, ``saturated``, ``golden_in_frame``, and ``identical_share``, ``max_px``, ``iou_mean``
     (empty-empty windows count 1), ``iou_min``, ``iou_mean_nonempty`` (None without such
     windows), ``windows_nonempty``, ``score_iou_mean``, ``detections_share``,
     ``detections_pixels_share``, ``windows_with_detections``, ``saturation_share``,
@@ -196,6 +197,8 @@ def compare_engines(recording: Recording, camera: Camera, omega_source: OmegaSou
         row.update(wa)
         row.update({
             "iou": _iou(fo.mask, go.mask), "score_iou": _iou(fo.score_mask, go.score_mask),
+            "score_pixels_differ": int(np.count_nonzero(fo.score_mask != go.score_mask)),
+            "mask_pixels_differ": int(np.count_nonzero(fo.mask != go.mask)),
             "mask_pixels_float": int(np.count_nonzero(fo.mask)),
             "mask_pixels_golden": int(np.count_nonzero(go.mask)),
             "detections_float": len(fo.detections), "detections_golden": len(go.detections),

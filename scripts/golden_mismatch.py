@@ -19,11 +19,9 @@ import argparse
 import dataclasses
 import sys
 
-import numpy as np
-
 from evcollide.host.errors import InputError
 
-#: variant name -> a function of the built configuration giving PipelineConfig overrides
+#: the variants measured by default (``warp+K`` takes any K)
 VARIANTS = ("base", "warp+4", "time12")
 
 
@@ -46,42 +44,23 @@ def _overrides(name: str, cfg) -> dict | None:
 
 
 def _case_rows(case, params, variant: str) -> dict:
+    """One case's totals for one variant, from :func:`host.accuracy.compare_engines`."""
     from evcollide.golden.config import PipelineConfig
-    from evcollide.host.accuracy import _det_key, _golden_engine
-    from evcollide.host.cluster import cluster_mask
-    from evcollide.host.pipeline import RunConfig, run
-    from evcollide.host.windows import Window
+    from evcollide.host.accuracy import compare_engines
     rec, cam = case.open()
     ov = _overrides(variant, PipelineConfig.from_params(params, cam))
-    engine = _golden_engine(params, cam, case.warp, ov)
-    cfg = RunConfig(params=params, warp=case.warp, engine="float", cluster_method="fast",
-                    max_windows=case.windows)
-    tot = {"windows": 0, "score_px": 0, "mask_px": 0, "det_windows": 0, "det_same": 0,
-           "amplified": 0, "moved": 0, "events": 0}
-    from evcollide.host.accuracy import _warp_agreement
-    for fo in run(rec, cam, case.omega(rec, cam, params.window_us), cfg, keep_events=True):
-        om = np.asarray(fo.omega, dtype=np.float64)
-        mode = fo.extra.get("mode")
-        p1 = params.for_mode(mode == "rotating") if mode is not None else None
-        go = engine.process(Window(fo.index, fo.t_start_us, fo.t_end_us, fo.raw_events), om,
-                            params=p1)
-        go.detections = cluster_mask(go.mask, eps=params.eps, min_samples=params.min_samples,
-                                     min_extent=params.min_extent, method="fast",
-                                     scale=params.binning)
-        wa = _warp_agreement(engine, fo.raw_events, fo.t_start_us, om, cam, case.warp)
-        ds = int(np.count_nonzero(fo.score_mask != go.score_mask))
-        dm = int(np.count_nonzero(fo.mask != go.mask))
-        tot["windows"] += 1
-        tot["events"] += wa["in_frame"]
-        tot["moved"] += wa["in_frame"] - wa["identical"]
-        tot["score_px"] += ds
-        tot["mask_px"] += dm
-        tot["amplified"] += int(0 < ds <= 2 and dm >= 8)
-        if fo.detections or go.detections:
-            tot["det_windows"] += 1
-            tot["det_same"] += int(_det_key(fo.detections, False)
-                                   == _det_key(go.detections, False))
-    return tot
+    r = compare_engines(rec, cam, case.omega(rec, cam, params.window_us), params, case.windows,
+                        warp=case.warp, golden_overrides=ov)
+    pw = r["per_window"]
+    with_det = [w for w in pw if w["detections_float"] or w["detections_golden"]]
+    return {"windows": r["windows"], "events": r["in_frame"],
+            "moved": r["in_frame"] - r["identical"],
+            "score_px": sum(w["score_pixels_differ"] for w in pw),
+            "mask_px": sum(w["mask_pixels_differ"] for w in pw),
+            "amplified": sum(0 < w["score_pixels_differ"] <= 2 and w["mask_pixels_differ"] >= 8
+                             for w in pw),
+            "det_windows": len(with_det),
+            "det_same": sum(w["detections_same"] for w in with_det)}
 
 
 def main(argv=None) -> int:
