@@ -148,14 +148,14 @@ def compare_engines(recording: Recording, camera: Camera, omega_source: OmegaSou
     builds. Raises InputError as the runner and the engines do.
 
     Returns a dict: ``windows`` (count), ``per_window`` (one dict per window: ``index``,
-    ``t_start_us``, ``events``, ``omega`` (3,) and ``omega_norm`` rad/s, the per-event
-    counts ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``, ``float_nan``,
-    ``max_px``, ``iou`` (None when both masks are empty), ``score_iou`` (the same before
-    morphology), ``score_pixels_differ`` / ``mask_pixels_differ`` (pixels set in one engine's
-    score mask / mask only), ``mask_pixels_float`` / ``_golden``, ``detections_float`` /
-    ``_golden`` (counts), ``detections_same``, ``detections_same_pixels``, ``saturated``), the
-    totals ``events``, ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``,
-    ``float_nan``, ``saturated``, ``golden_in_frame``, and ``identical_share``, ``max_px``, ``iou_mean``
+    ``t_start_us``, ``events``, ``omega`` (3,) and ``omega_norm`` rad/s, the per-event counts
+    ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``, ``float_nan``, ``max_px``,
+    ``iou`` (None when both masks are empty), ``score_iou`` (the same before morphology),
+    ``score_pixels_differ`` / ``mask_pixels_differ`` (pixels set in one engine's score mask /
+    mask only), ``mask_pixels_float`` / ``_golden``, ``detections_float`` / ``_golden``
+    (counts), ``detections_same``, ``detections_same_pixels``, ``saturated``), the totals
+    ``events``, ``in_frame``, ``identical``, ``golden_drops``, ``float_drops``, ``float_nan``,
+    ``saturated``, ``golden_in_frame``, and ``identical_share``, ``max_px``, ``iou_mean``
     (empty-empty windows count 1), ``iou_min``, ``iou_mean_nonempty`` (None without such
     windows), ``windows_nonempty``, ``score_iou_mean``, ``detections_share``,
     ``detections_pixels_share``, ``windows_with_detections``, ``saturation_share``,
