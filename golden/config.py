@@ -31,17 +31,19 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
-from .params import MORPHOLOGIES, SCORES, AlgorithmParams
+from .params import FLOOR_COUNTS, FLOOR_Z_MAX, MORPHOLOGIES, SCORES, AlgorithmParams
 from .types import Camera
 
 __all__ = [
-    "COEFF_NAMES", "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
+    "COEFF_NAMES", "TEST_NAMES", "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
     "ECP5_EBR_BITS", "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "RK3_SPAN_US", "default_warp_order",
     "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig", "morphology_stages",
 ]
 
 #: The six per-window warp coefficients, in register order.
 COEFF_NAMES = ("a", "b", "c", "d", "p", "q")
+#: The per-window time test's fields of :class:`WindowCoeffs` (``per_window_test``).
+TEST_NAMES = ("two_sided", "floor", "clip_left", "clip_right", "clip_top", "clip_bottom")
 #: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3), 4 the
 #: classic fourth order (RK4).
 WARP_ORDERS = (1, 2, 3, 4)
@@ -271,7 +273,12 @@ class WindowCoeffs:
     length (0: the configuration's ``window_us``; another length only on a configuration with
     per-window lengths, ``window_min_us < window_us``), and ``erode_rank``, the rank of the
     window's opening erosion (0: the configuration's ``erode_rank``; 1..15 on a configuration
-    with ``per_window_rank``). :meth:`PipelineConfig.check_coeffs` validates them."""
+    with ``per_window_rank``). On a configuration with ``per_window_test`` also the window's
+    time test: ``two_sided`` (0/1: the low side too), ``floor`` (0/1: the significance floor's
+    per-count thresholds, ``PipelineConfig.floor_table``) and the view clip's margins
+    ``clip_left``, ``clip_right`` (accumulator columns, each in ``[0, acc_width]``),
+    ``clip_top``, ``clip_bottom`` (rows, ``[0, acc_height]``): the time test passes nothing
+    in them (all 0 elsewhere). :meth:`PipelineConfig.check_coeffs` validates them."""
 
     a: int = 0
     b: int = 0
@@ -282,6 +289,12 @@ class WindowCoeffs:
     thr_fx: int = 0
     window_us: int = 0
     erode_rank: int = 0
+    two_sided: int = 0
+    floor: int = 0
+    clip_left: int = 0
+    clip_right: int = 0
+    clip_top: int = 0
+    clip_bottom: int = 0
 
     def __post_init__(self):
         for f in fields(self):
@@ -315,7 +328,11 @@ class PipelineConfig:
     widths (dt, the warp formats, tau's shift) are those of the longest window.);
     ``per_window_rank`` (the opening's erosion rank comes with each window's coefficients,
     ``WindowCoeffs.erode_rank`` in 1..15; ``erode_rank`` is then the rank of a set that gives
-    none and must be below 16: the chain's erosion is a rank erosion).
+    none and must be below 16: the chain's erosion is a rank erosion);
+    ``per_window_test`` (each window's coefficients carry its time test: ``two_sided``,
+    ``floor`` and the view clip's margins, :class:`WindowCoeffs`) and ``floor_z`` (the
+    significance floor's z, 0: none; the thresholds of pixels of 1..``FLOOR_COUNTS`` events,
+    :attr:`floor_table`, are constants of the hardware).
     """
 
     width: int
@@ -339,6 +356,8 @@ class PipelineConfig:
     warp_origin_us: int = 0
     window_min_us: int | None = None
     per_window_rank: bool = False
+    per_window_test: bool = False
+    floor_z: float = 0.0
 
     def __post_init__(self):
         _set = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -371,6 +390,15 @@ class PipelineConfig:
             raise ValueError("per_window_rank needs an opening with a rank erosion "
                              "(erode_rank below 16)")
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
+        if not isinstance(self.per_window_test, bool):
+            raise ValueError(f"per_window_test must be a bool, not {self.per_window_test!r}")
+        z = self.floor_z
+        if isinstance(z, bool) or not isinstance(z, (int, float)) \
+                or not (math.isfinite(float(z)) and 0.0 <= float(z) <= FLOOR_Z_MAX):
+            raise ValueError(f"floor_z must be a number in [0, {FLOOR_Z_MAX}], not {z!r}")
+        _set("floor_z", float(z))
+        if self.floor_z and not self.per_window_test:
+            raise ValueError("floor_z needs per_window_test (the floor is chosen per window)")
         W, T = self.window_us, self.time_bits
         if self.window_min_us is None:
             _set("window_min_us", W)
@@ -480,6 +508,15 @@ class PipelineConfig:
             kw["window_min_us"] = w_min    # ego-motion modes: per-window lengths
         if params.has_modes and params.for_mode(True).erode_rank != params.erode_rank:
             kw["per_window_rank"] = True   # and per-window erosion ranks
+        modes = (params.for_mode(False), params.for_mode(True)) if params.has_modes \
+            else (params,)
+        if any(m.two_sided or m.floor_z or m.clip_view for m in modes):
+            kw["per_window_test"] = True   # and per-window time tests
+            zs = {float(m.floor_z) for m in modes if m.floor_z}
+            if len(zs) > 1:
+                raise ValueError(f"the two modes' floor_z must be one value (the hardware's "
+                                 f"table), not {sorted(zs)}")
+            kw["floor_z"] = zs.pop() if zs else 0.0
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)
@@ -707,6 +744,24 @@ class PipelineConfig:
     def status_max(self) -> int:
         return (1 << self.status_bits) - 1
 
+    @property
+    def floor_table(self) -> tuple[int, ...]:
+        """The significance floor's thresholds of pixels of ``c = 1..FLOOR_COUNTS`` events, in
+        ``thr_fx`` units: ``round(z / sqrt(12 c) * 2**(T+F))`` (ties up, as the host rounds
+        ``thr_fx``); all 0 without a floor (``floor_z`` 0). A window with ``floor`` tests a
+        pixel of ``c`` such events against ``max(thr_fx, floor_table[c - 1])``."""
+        one = 1 << (self.time_bits + self.frac_bits)
+        if not self.floor_z:
+            return (0,) * FLOOR_COUNTS
+        return tuple(min(math.floor(self.floor_z / math.sqrt(12.0 * c) * one + 0.5),
+                         self.thr_max) for c in range(1, FLOOR_COUNTS + 1))
+
+    @property
+    def clip_bits(self) -> tuple[int, int]:
+        """Widths of the view clip's column and row margins (``[0, acc_width]``,
+        ``[0, acc_height]``)."""
+        return self.acc_width.bit_length(), self.acc_height.bit_length()
+
     # ---- coefficients -------------------------------------------------------------------------
     def check_coeffs(self, coeffs: WindowCoeffs) -> WindowCoeffs:
         """``coeffs`` if every raw value fits its format, else ValueError naming it."""
@@ -726,6 +781,23 @@ class PipelineConfig:
             what = ("in 1..15" if self.per_window_rank else
                     f"0 or {self.erode_rank} (this configuration's rank is fixed)")
             raise ValueError(f"erode_rank must be {what}, not {r!r}")
+        test = {n: getattr(coeffs, n) for n in TEST_NAMES}
+        if not self.per_window_test:
+            for n, v in test.items():
+                if v:
+                    raise ValueError(f"{n} must be 0 (this configuration has no per-window "
+                                     f"time test), not {v!r}")
+        else:
+            for n in ("two_sided", "floor"):
+                if test[n] not in (0, 1):
+                    raise ValueError(f"{n} must be 0 or 1, not {test[n]!r}")
+            if test["floor"] and not self.floor_z:
+                raise ValueError("floor must be 0 (this configuration has no floor: floor_z "
+                                 "0)")
+            for n, top in (("clip_left", self.acc_width), ("clip_right", self.acc_width),
+                           ("clip_top", self.acc_height), ("clip_bottom", self.acc_height)):
+                if not 0 <= test[n] <= top:
+                    raise ValueError(f"{n} must be in [0, {top}], not {test[n]!r}")
         w = coeffs.window_us
         if w and not self.window_min_us <= w <= self.window_us:
             what = (f"in [{self.window_min_us}, {self.window_us}]" if self.variable_windows

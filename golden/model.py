@@ -37,12 +37,13 @@ import numpy as np
 
 from .config import _STAGES, COEFF_NAMES, PipelineConfig, WindowCoeffs
 from .morphology import check_rank, dilate4x4, rank_erode4x4, support3x3
+from .params import FLOOR_COUNTS
 from .types import EVENT_DTYPE
 
 __all__ = [
     "rshift_round", "WindowClock", "WarpResult", "WarpUnit", "AccumulateResult", "Accumulator",
-    "MeanUnit", "Scanner", "Support3x3", "Erode4x4", "Dilate4x4", "WindowStatus", "MaskOutput",
-    "GoldenWindow", "GoldenPipeline",
+    "MeanUnit", "TimeTest", "Scanner", "Support3x3", "Erode4x4", "Dilate4x4", "WindowStatus",
+    "MaskOutput", "GoldenWindow", "GoldenPipeline",
 ]
 
 
@@ -609,6 +610,40 @@ class MeanUnit:
         k = min(max(mean + thr_fx, cfg.k_min), cfg.k_max)
         return mean, k
 
+    def time_test(self, mean_fx: int, coeffs: WindowCoeffs) -> "TimeTest | None":
+        """The window's per-window time test (``config.per_window_test``; None elsewhere):
+        with ``thr_c = max(thr_fx, floor_table[c - 1])`` for pixels of ``c = 1..FLOOR_COUNTS``
+        events when ``coeffs.floor`` (else ``thr_fx``), ``K_hi(c) = clamp(mean_fx + thr_c)``
+        and, ``two_sided``, ``K_lo(c) = clamp(mean_fx - thr_c)`` (clamped as ``K_fx``)."""
+        cfg = self.config
+        if not cfg.per_window_test:
+            return None
+        thr = int(coeffs.thr_fx)
+        table = cfg.floor_table if coeffs.floor else (thr,) * FLOOR_COUNTS
+        thrs = tuple(max(thr, int(f)) for f in table) + (thr,)
+
+        def clamp(v: int) -> int:
+            return min(max(v, cfg.k_min), cfg.k_max)
+
+        return TimeTest(k_hi=tuple(clamp(int(mean_fx) + t) for t in thrs),
+                        k_lo=tuple(clamp(int(mean_fx) - t) for t in thrs)
+                        if coeffs.two_sided else None,
+                        clip=(int(coeffs.clip_left), int(coeffs.clip_right),
+                              int(coeffs.clip_top), int(coeffs.clip_bottom)))
+
+
+@dataclass(frozen=True)
+class TimeTest:
+    """One window's time test on a configuration with ``per_window_test``
+    (:meth:`MeanUnit.time_test`): ``k_hi`` / ``k_lo`` hold ``K`` of pixels of ``1..FLOOR_COUNTS``
+    events and then of every other count (``FLOOR_COUNTS + 1`` values); ``k_lo`` None: one
+    sided; ``clip``: the view clip's margins ``(left, right, top, bottom)`` in accumulator
+    columns and rows."""
+
+    k_hi: tuple[int, ...]
+    k_lo: tuple[int, ...] | None
+    clip: tuple[int, int, int, int]
+
 
 # ---------------------------------------------------------------------------------------------
 class Scanner:
@@ -627,10 +662,14 @@ class Scanner:
     def __init__(self, config: PipelineConfig):
         self.config = config
 
-    def score(self, count, tsum, k_fx: int, touched=None) -> np.ndarray:
+    def score(self, count, tsum, k_fx: int, touched=None, test: TimeTest | None = None
+              ) -> np.ndarray:
         """The score mask (bool, the shape of ``count``) of count/tsum images. ``touched``
         (optional): the flat indices of every pixel with ``count > 0`` (any order), which
-        saves a pass over the frame."""
+        saves a pass over the frame. ``test`` (a :class:`TimeTest`, configurations with
+        ``per_window_test``): a pixel of ``c`` events passes the time test when it lies inside
+        the clip's margins and ``(tsum << F) > c * K_hi(c)`` or, two-sided, ``(tsum << F) <
+        c * K_lo(c)``, with the ``K`` of its count (``k_fx`` is then not used)."""
         cfg = self.config
         count = np.asarray(count)
         tsum = np.asarray(tsum)
@@ -645,8 +684,20 @@ class Scanner:
         # Every test needs count > 0 (count_min >= 1), so only the touched pixels are computed.
         nz = np.flatnonzero(count) if touched is None else np.asarray(touched, dtype=np.int64)
         c = count.ravel()[nz].astype(dt)
-        if mode != "count":
+        if mode != "count" and test is None:
             t_ok = (tsum.ravel()[nz].astype(dt) << cfg.frac_bits) > c * dt(k)
+        elif mode != "count":
+            sel = np.minimum(c, FLOOR_COUNTS + 1).astype(np.int64) - 1
+            tsh = tsum.ravel()[nz].astype(dt) << cfg.frac_bits
+            t_ok = tsh > c * np.asarray(test.k_hi, dtype=dt)[sel]
+            if test.k_lo is not None:
+                t_ok |= tsh < c * np.asarray(test.k_lo, dtype=dt)[sel]
+            left, right, top, bottom = test.clip
+            if left or right or top or bottom:
+                width = count.shape[-1]
+                col, row = nz % width, nz // width
+                t_ok &= ((col >= left) & (col < width - right)
+                         & (row >= top) & (row < count.shape[0] - bottom))
         if mode != "time":
             c_ok = c >= cfg.count_min
         if mode == "time":
@@ -661,11 +712,12 @@ class Scanner:
         out.ravel()[nz[ok]] = True
         return out
 
-    def scan(self, accumulator: Accumulator, bank: int, k_fx: int):
+    def scan(self, accumulator: Accumulator, bank: int, k_fx: int,
+             test: TimeTest | None = None):
         """``(count, tsum, score_mask)`` of ``bank`` (images acc_height x acc_width), and the
         bank cleared (its totals too)."""
         count, tsum, touched = accumulator.take(bank)
-        return count, tsum, self.score(count, tsum, k_fx, touched)
+        return count, tsum, self.score(count, tsum, k_fx, touched, test)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -855,7 +907,8 @@ class GoldenPipeline:
         n_total, s_total = self.accumulator.totals(bank)
         n_stored = self.accumulator.stored(bank)
         mean_fx, k_fx = self.mean_unit.compute(n_total, s_total, coeffs.thr_fx)
-        count, tsum, score_mask = self.scanner.scan(self.accumulator, bank, k_fx)
+        test = self.mean_unit.time_test(mean_fx, coeffs)
+        count, tsum, score_mask = self.scanner.scan(self.accumulator, bank, k_fx, test)
         mask = score_mask
         stages = self.morphology
         if cfg.per_window_rank:

@@ -20,13 +20,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 __all__ = ["AlgorithmParams", "PROFILES", "profile", "SCORES", "MORPHOLOGIES", "WARPS",
-           "WARP_REFERENCES"]
+           "WARP_REFERENCES", "FLOOR_COUNTS", "FLOOR_Z_MAX", "floor_threshold"]
 
 SCORES = ("time", "count", "time_and_count", "time_or_count")
 MORPHOLOGIES = ("open", "close_open", "none")
 WARPS = ("pinhole", "seed", "none")
 WARP_REFERENCES = ("start", "centre")
+#: The significance floor (``floor_z``) applies to pixels of 1..FLOOR_COUNTS events (the
+#: hardware's table of per-count thresholds; beyond it ``z / sqrt(12 c)`` is below any
+#: threshold the rotating windows use: 0.129 at c = 5 for z = 1).
+FLOOR_COUNTS = 4
+#: Largest ``floor_z``: the floor ``z / sqrt(12)`` of a one-event pixel stays below 1 window.
+FLOOR_Z_MAX = 3.0
 
 
 @dataclass(frozen=True)
@@ -80,6 +88,18 @@ class AlgorithmParams:
       binning, warp reference) is shared: the hardware takes each window's length, threshold
       and erosion rank with its coefficients and nothing else per window (:meth:`for_mode`;
       docs/evaluation.md, "Ego-motion modes").
+    - ``two_sided``: the time test also passes a pixel whose mean lies the threshold *before*
+      the global mean (``(global mean - mean) / W > thr``): the band an object left during the
+      window as well as the band it entered (docs/evaluation.md, "The rotating test").
+    - ``floor_z``: 0 (off) or z: a pixel with ``c <= FLOOR_COUNTS`` events is tested against
+      ``max(thr, z / sqrt(12 c))`` (:func:`floor_threshold`), z standard deviations of the
+      scatter of a mean of ``c`` uniform times, so one or two events no longer carry a pixel.
+    - ``clip_view``: the time test only inside the box of warped coordinates that is in view
+      at the window's first and last microsecond
+      (:func:`evcollide.golden.reference.view_margins`); outside it (scene that leaves the
+      view during the window, whose events are all early) no pixel passes the time test.
+    - ``moving_two_sided``, ``moving_floor_z``, ``moving_clip_view``: the same for the
+      rotating windows of a profile with ego-motion modes (the still ones keep their own).
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
       halves the longest rotation an event is warped over, which keeps the hardware's one
@@ -109,6 +129,12 @@ class AlgorithmParams:
     moving_window_us: int | None = None
     moving_threshold_cap: float | None = None
     moving_erode_rank: int | None = None
+    two_sided: bool = False
+    floor_z: float = 0.0
+    clip_view: bool = False
+    moving_two_sided: bool = False
+    moving_floor_z: float = 0.0
+    moving_clip_view: bool = False
     motion_switch_rad_s: float = 0.04
     motion_lookback_us: int = 10_000
 
@@ -165,6 +191,18 @@ class AlgorithmParams:
             if mr != self.erode_rank and (mr == 16 or self.erode_rank == 16):
                 raise ValueError("ego-motion modes with two erosion ranks need both below 16 "
                                  "(one rank erosion stage, its rank per window)")
+        for name in ("two_sided", "clip_view", "moving_two_sided", "moving_clip_view"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, not {getattr(self, name)!r}")
+        for name in ("floor_z", "moving_floor_z"):
+            z = getattr(self, name)
+            if isinstance(z, bool) or not isinstance(z, (int, float)) \
+                    or not (math.isfinite(float(z)) and 0.0 <= float(z) <= FLOOR_Z_MAX):
+                raise ValueError(f"{name} must be a number in [0, {FLOOR_Z_MAX}], not {z!r}")
+        if mw is None and (self.moving_two_sided or self.moving_clip_view
+                           or float(self.moving_floor_z) > 0):
+            raise ValueError("moving_two_sided, moving_floor_z and moving_clip_view need "
+                             "ego-motion modes (moving_window_us)")
         cap = self.moving_threshold_cap
         if cap is not None and not -1.0 <= float(cap) <= 1.0:
             raise ValueError(f"moving_threshold_cap must be None or in [-1, 1], not {cap!r}")
@@ -193,11 +231,15 @@ class AlgorithmParams:
         if not self.has_modes:
             return self
         one = replace(self, moving_window_us=None, moving_threshold_cap=None,
-                      moving_erode_rank=None)
+                      moving_erode_rank=None, moving_two_sided=False, moving_floor_z=0.0,
+                      moving_clip_view=False)
         if moving:
             one = replace(one, window_us=int(self.moving_window_us),
                           threshold_cap=self.moving_threshold_cap, gate_rad_s=None,
-                          erode_rank=int(self.moving_erode_rank or self.erode_rank))
+                          erode_rank=int(self.moving_erode_rank or self.erode_rank),
+                          two_sided=bool(self.moving_two_sided),
+                          floor_z=float(self.moving_floor_z),
+                          clip_view=bool(self.moving_clip_view))
         return one
 
     @property
@@ -218,6 +260,19 @@ class AlgorithmParams:
         if self.threshold_cap is not None:
             thr = min(thr, float(self.threshold_cap))
         return thr
+
+
+def floor_threshold(thr: float, count, z: float):
+    """The time test's threshold of pixels with ``count`` events under a significance floor
+    ``z`` (``AlgorithmParams.floor_z``): ``max(thr, z / sqrt(12 c))`` for ``1 <= c <=
+    FLOOR_COUNTS``, ``thr`` otherwise (and everywhere when ``z`` is 0). ``count``: a scalar
+    or an array (the result has its shape)."""
+    c = np.asarray(count)
+    thr_c = np.full(c.shape, float(thr))
+    if float(z) > 0:
+        sel = (c >= 1) & (c <= FLOOR_COUNTS)
+        thr_c[sel] = np.maximum(float(thr), float(z) / np.sqrt(12.0 * c[sel]))
+    return thr_c if c.ndim else float(thr_c)
 
 
 PROFILES: dict[str, AlgorithmParams] = {
@@ -267,12 +322,16 @@ PROFILES: dict[str, AlgorithmParams] = {
     # 16" erosion. One mask chain for both, as in the hardware: the support filter (k = 1),
     # then the 4x4 opening (the rank erosion tolerates the sparse masks of both modes without
     # the closing, which would turn the rotating background's scattered pixels into blobs);
-    # all warped to the window start (one reference for two lengths).
+    # all warped to the window start (one reference for two lengths). Since session 13 the
+    # rotating windows' time test is two-sided, with a significance floor (z = 1) and clipped
+    # to the part of the frame in view all window long (docs/evaluation.md, "The rotating
+    # windows' test in the hardware": 85.1 -> 90.6 % detection area on the acceptance seeds).
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="open", erode_rank=8, support=1, eps=20.0,
                                warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
                                moving_window_us=20_000, moving_threshold_cap=0.15,
-                               moving_erode_rank=12),
+                               moving_erode_rank=12, moving_two_sided=True,
+                               moving_floor_z=1.0, moving_clip_view=True),
 }
 # The name the ego-motion modes had before they became the default (session 11): the commands
 # of docs/results.md recorded with ``--profile modes`` run the same parameters.

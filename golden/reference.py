@@ -36,16 +36,17 @@ Everything is vectorised over events and pixels.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .morphology import apply_morphology, support3x3
-from .params import WARPS, AlgorithmParams
+from .params import WARPS, AlgorithmParams, floor_threshold
 from .types import EVENT_DTYPE, Camera
 from .warp import warp_none, warp_pinhole, warp_seed
 
-__all__ = ["WindowImages", "process_window", "warp_window"]
+__all__ = ["WindowImages", "process_window", "warp_window", "view_margins", "clip_mask"]
 
 # Above this, the exact int64 form of the time test could overflow: fall back to float64.
 _INT_LIMIT = 2 ** 62
@@ -142,6 +143,58 @@ def time_test(ts_act: np.ndarray, c_act: np.ndarray, n_tot: int, s_tot: int, thr
     return ok
 
 
+def view_margins(t_start_us: int, window_us: int, omega_cam, camera: Camera,
+                 params: AlgorithmParams, warp: str = "pinhole", t_origin_us: int = 0,
+                 omega_seed=None) -> tuple[int, int, int, int]:
+    """The view clip of a window (``params.clip_view``) as margins of the binned grid:
+    ``(left, right, top, bottom)``, the columns and rows at each border where the time test
+    passes nothing. The box in view is the largest axis-aligned box of warped coordinates
+    whose scene is in the frame at the window's first and its last microsecond: the four
+    frame corners at ``t_start_us`` and at ``t_start_us + window_us - 1``, warped as events
+    are (:func:`warp_window`), bound it, intersected with the frame; integer full-resolution
+    columns ``ceil(x_lo) .. floor(x_hi)`` (rows likewise). A grid pixel of binning ``b`` is in
+    view when all its ``b x b`` pixels are. Margins lie in ``[0, grid width]`` (``[0, grid
+    height]``); a box that is empty, or a warp that is not finite, gives margins that cover
+    the grid. The host computes the same margins for the hardware
+    (:class:`evcollide.host.coeffs.CoeffSource`), so float and golden clip alike."""
+    w, h, b = int(camera.width), int(camera.height), int(params.binning)
+    gw, gh = w // b, h // b
+    c = np.zeros(8, dtype=EVENT_DTYPE)
+    c["x"] = [0, w - 1, 0, w - 1] * 2
+    c["y"] = [0, 0, h - 1, h - 1] * 2
+    c["t"] = [int(t_start_us)] * 4 + [int(t_start_us) + int(window_us) - 1] * 4
+    xw, yw = warp_window(c, int(t_start_us), omega_cam, camera, warp, t_origin_us, omega_seed,
+                         reference_us=params.warp_origin_us)
+    if not (np.all(np.isfinite(xw)) and np.all(np.isfinite(yw))):
+        return gw, 0, gh, 0
+    # corners: 0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right (+4: the last us)
+    x_lo = math.ceil(max(0.0, *(float(xw[i]) for i in (0, 2, 4, 6))))
+    x_hi = math.floor(min(w - 1.0, *(float(xw[i]) for i in (1, 3, 5, 7))))
+    y_lo = math.ceil(max(0.0, *(float(yw[i]) for i in (0, 1, 4, 5))))
+    y_hi = math.floor(min(h - 1.0, *(float(yw[i]) for i in (2, 3, 6, 7))))
+
+    def margins(lo: int, hi: int, n: int) -> tuple[int, int]:
+        first = -(-lo // b)               # ceil(lo / b): the first grid index inside
+        last = (hi + 1) // b - 1          # the last grid index whose b pixels are inside
+        if last < first:
+            return n, 0
+        return min(first, n), max(0, n - 1 - last)
+
+    ml, mr = margins(x_lo, x_hi, gw)
+    mt, mb = margins(y_lo, y_hi, gh)
+    return ml, mr, mt, mb
+
+
+def clip_mask(shape: tuple[int, int], margins: tuple[int, int, int, int]) -> np.ndarray:
+    """The bool mask of a ``shape`` grid that the view clip's ``margins`` (:func:`view_margins`)
+    leave in view."""
+    gh, gw = shape
+    left, right, top, bottom = (int(v) for v in margins)
+    keep = np.zeros((gh, gw), dtype=bool)
+    keep[top:max(top, gh - bottom), left:max(left, gw - right)] = True
+    return keep
+
+
 def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
                    params: AlgorithmParams, warp: str = "pinhole", t_origin_us: int = 0,
                    omega_seed=None, omega_slope=None) -> WindowImages:
@@ -206,11 +259,16 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
     if n_tot:
         g_mean = s_tot / n_tot
         score[act] = (ts_act / c_act - g_mean) / window_us
-        time_flat[act] = time_test(ts_act, c_act, n_tot, s_tot, thr, window_us)
+        thr_act = floor_threshold(thr, c_act, params.floor_z) if params.floor_z else thr
+        time_flat[act] = time_test(ts_act, c_act, n_tot, s_tot, thr_act, window_us,
+                                   params.two_sided)
     else:
         g_mean = float("nan")
     score = score.reshape(gh, gw)
     time_ok = time_flat.reshape(gh, gw)
+    if params.clip_view:
+        time_ok &= clip_mask((gh, gw), view_margins(t_start_us, window_us, omega, camera,
+                                                    params, warp, t_origin_us, omega_seed))
     count_ok = count >= int(params.count_min)
     if params.score == "time":
         score_mask = time_ok

@@ -32,8 +32,9 @@ and the adder (the loop ``r -> mux -> +1/+tau -> r``).
 Window close (``CLOSE`` item from the WarpUnit): the input stops (``ready`` low) until the
 pipeline is empty (``R + F + 2`` = 13 clocks: the emptiness flag is registered), then a
 :data:`Layouts.window_info` record is loaded into the output register ``o_info`` (window
-counters, ``thr_fx``, totals ``n``/``s``, ``saturated``, ``bank``, ``empty = (n == 0)``,
-``stalls``) and the totals restart. A non-empty window hands its bank to the Scanner and the
+counters, ``thr_fx`` and the other coefficient fields of the CLOSE (``erode_rank``, the
+time test's), totals ``n``/``s``, ``saturated``, ``bank``, ``empty = (n == 0)``, ``stalls``)
+and the totals restart. A non-empty window hands its bank to the Scanner and the
 accumulator swaps to the other bank, which must be clean: if the Scanner has not finished
 clearing it (window k+1 closed before the scan of window k ended), or ``o_info`` still holds the
 previous record, the close waits; every clock it waits (after the drain) is counted in that
@@ -61,7 +62,7 @@ from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import enum, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import PipelineConfig
+from evcollide.golden.config import TEST_NAMES, PipelineConfig
 
 from .bank import BANK_LATENCY, BANK_WRITE_LATENCY, Bank
 from .checks import reject
@@ -308,6 +309,8 @@ class Accumulator(wiring.Component):
                 o.payload.overflow.eq(c.overflow),
                 o.payload.thr_fx.eq(c.thr_fx),
                 *([o.payload.erode_rank.eq(c.erode_rank)] if self._config.per_window_rank
+                  else []),
+                *([o.payload[n].eq(c[n]) for n in TEST_NAMES] if self._config.per_window_test
                   else []),
                 o.payload.saturated.eq(sat),
                 o.payload.stalls.eq(stalls),

@@ -21,7 +21,10 @@ Streams (producer -> consumer):
   filled them in).
 * ``coeffs`` (host -> WarpUnit): one window's six raw warp coefficients and ``thr_fx``; on a
   configuration with per-window lengths also ``len`` (``window_len``: the window's length in
-  microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock.
+  microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock; with
+  per-window ranks ``erode_rank``; with per-window time tests ``two_sided``, ``floor`` and the
+  clip margins (``TEST_NAMES``), which travel through the CLOSE item and the window record
+  (there with the MeanUnit's ``k_lo_fx``, ``small_hi``, ``small_lo``) to the Scanner.
 * ``mask_word`` (MaskOutput -> host): :class:`MaskWordKind` ``kind`` and ``data``
   (``word_bits`` wide); a ``PIXEL`` word's data is a ``pixel`` struct (``col``, ``row``).
 """
@@ -33,7 +36,8 @@ from functools import lru_cache
 from amaranth.hdl import signed, unsigned
 from amaranth.lib import data, enum
 
-from evcollide.golden.config import COEFF_NAMES, PipelineConfig
+from evcollide.golden.config import COEFF_NAMES, TEST_NAMES, PipelineConfig
+from evcollide.golden.params import FLOOR_COUNTS
 
 __all__ = ["InputKind", "ItemKind", "MaskWordKind", "ScoreMode", "STATUS_WORDS", "Layouts",
            "layouts"]
@@ -154,6 +158,18 @@ class Layouts:
         #: Per-window erosion ranks (``config.per_window_rank``): the rank travels from the
         #: coefficient set through the CLOSE record and the window record to the morphology.
         rank = {"erode_rank": unsigned(4)} if config.per_window_rank else {}
+        #: Per-window time tests (``config.per_window_test``): ``two_sided``, ``floor`` and the
+        #: view clip's margins travel the same way to the MeanUnit, which resolves them into
+        #: the values the Scanner compares with (``k_lo_fx``, ``small_hi``, ``small_lo``).
+        cw, ch = config.clip_bits
+        clip_shape = {"two_sided": 1, "floor": 1, "clip_left": cw, "clip_right": cw,
+                      "clip_top": ch, "clip_bottom": ch}
+        test = ({n: unsigned(clip_shape[n]) for n in TEST_NAMES} if config.per_window_test
+                else {})
+        #: ``c * K(c)`` of pixels of ``c = 1..FLOOR_COUNTS`` events (at most ``4 K``).
+        self.small_prod = data.ArrayLayout(signed(self.k_bits + 2), FLOOR_COUNTS)
+        scan_test = ({"k_lo_fx": signed(self.k_bits), "small_hi": self.small_prod,
+                      "small_lo": self.small_prod} if config.per_window_test else {})
         self.clock_item = data.StructLayout({
             "kind": ItemKind,
             "data": data.UnionLayout({
@@ -178,6 +194,7 @@ class Layouts:
                     "out_of_frame": unsigned(self.status_bits),
                     "thr_fx": signed(self.thr_bits),
                     **rank,
+                    **test,
                 }),
             }),
         })
@@ -192,6 +209,7 @@ class Layouts:
             "thr_fx": signed(self.thr_bits),
             **({"len": self.window_len} if config.variable_windows else {}),
             **rank,
+            **test,
         })
         self.window_info = data.StructLayout({
             "window": unsigned(self.status_bits),
@@ -202,11 +220,13 @@ class Layouts:
             "stalls": unsigned(self.status_bits),
             "thr_fx": signed(self.thr_bits),
             **rank,
+            **test,
             "n": unsigned(self.n_bits),
             "s": unsigned(self.s_bits),
             "stored": unsigned(self.n_bits),
             "mean_fx": unsigned(self.mean_bits),
             "k_fx": signed(self.k_bits),
+            **scan_test,
             "bank": unsigned(1),
             "empty": unsigned(1),
         })

@@ -10,6 +10,17 @@ already below ``N``, so the remainder starts there and only the low ``Q`` divide
 (``(S mod 2**T) << F``) are shifted in: ``Q`` iterations, remainder ``n_bits + 1`` wide, one
 ``n_bits``-wide subtract a clock.
 
+Per-window time test (``config.per_window_test``; golden :meth:`MeanUnit.time_test`): the
+record also gets what the Scanner compares a pixel of ``c`` events with, so it selects among
+ready values and multiplies only by ``count`` (no per-pixel threshold select before its
+multipliers): ``k_lo_fx = clamp(mean_fx - thr_fx)`` (the low side's ``K`` of counts above
+``FLOOR_COUNTS``), and for ``c = 1..FLOOR_COUNTS`` the products ``small_hi[c - 1] = c *
+K_hi(c)`` and ``small_lo[c - 1] = c * K_lo(c)``, with ``thr_c = max(thr_fx, floor_table[c - 1])``
+when the record's ``floor`` is set (else ``thr_fx``). A one-sided record (``two_sided`` 0) gets
+``K_lo = -1`` everywhere, which no pixel passes (``tsum << F >= 0 > count * -1``). ``thr_c`` is
+chosen as the record is taken, the ``K`` are clamped in the same clock as ``k_fx``, and the
+products are shifts of those registers (``3 K`` an adder into the output): no clock more.
+
 Timing: ``i_stream`` is taken when the unit is idle; an empty window (``empty``, N = 0) skips the
 division; the result (the input record with ``mean_fx`` and ``k_fx`` filled in) is held in the
 ``o_stream`` register until taken. Latency ``Q + 2`` clocks (``2`` when empty); the unit accepts
@@ -24,6 +35,7 @@ from amaranth.lib import enum, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from evcollide.golden.config import PipelineConfig
+from evcollide.golden.params import FLOOR_COUNTS
 
 from .checks import reject
 from .layouts import layouts
@@ -77,6 +89,26 @@ class MeanUnit(wiring.Component):
             o.valid.eq(state == _MeanState.DONE),
             o.payload.eq(rec),
         ]
+
+        def clamp(v):
+            return Mux(v < cfg.k_min, cfg.k_min, Mux(v > cfg.k_max, cfg.k_max, v))
+
+        test = cfg.per_window_test
+        if test:
+            # Per-count thresholds (chosen as the record is taken: they need no mean), then
+            # per-count K (clamped in FINISH beside k_fx).
+            thr_c = [Signal(signed(cfg.thr_bits), name=f"thr_c{c}", reset_less=True)
+                     for c in range(1, FLOOR_COUNTS + 1)]
+            k_hi = [Signal(signed(cfg.k_bits), name=f"k_hi{c}", reset_less=True)
+                    for c in range(1, FLOOR_COUNTS + 1)]
+            k_lo = [Signal(signed(cfg.k_bits), name=f"k_lo{c}", reset_less=True)
+                    for c in range(1, FLOOR_COUNTS + 1)]
+            for c in range(1, FLOOR_COUNTS + 1):
+                # c * K(c): shifts of the registers, 3 K one adder (no clock of its own).
+                mul = {1: lambda k: k, 2: lambda k: k << 1, 3: lambda k: k + (k << 1),
+                       4: lambda k: k << 2}[c]
+                m.d.comb += [o.payload.small_hi[c - 1].eq(mul(k_hi[c - 1])),
+                             o.payload.small_lo[c - 1].eq(mul(k_lo[c - 1]))]
         with m.Switch(state):
             with m.Case(_MeanState.IDLE):
                 with m.If(i.valid):
@@ -87,6 +119,13 @@ class MeanUnit(wiring.Component):
                         quo.eq(0),
                         step.eq(0),
                     ]
+                    if test:
+                        thr = i.payload.thr_fx
+                        for c, (reg, fl) in enumerate(zip(thr_c, cfg.floor_table), 1):
+                            if cfg.floor_z:
+                                m.d.sync += reg.eq(Mux(i.payload.floor & (thr < fl), fl, thr))
+                            else:
+                                m.d.sync += reg.eq(thr)
                     with m.If(i.payload.empty | (i.payload.n == 0)):
                         m.d.sync += state.eq(_MeanState.FINISH)
                     with m.Else():
@@ -107,10 +146,23 @@ class MeanUnit(wiring.Component):
                 m.d.comb += ksum.eq(quo + rec.thr_fx)
                 m.d.sync += [
                     rec.mean_fx.eq(quo),
-                    rec.k_fx.eq(Mux(ksum < cfg.k_min, cfg.k_min,
-                                    Mux(ksum > cfg.k_max, cfg.k_max, ksum))),
+                    rec.k_fx.eq(clamp(ksum)),
                     state.eq(_MeanState.DONE),
                 ]
+                if test:
+                    # One-sided: K_lo = -1 (k_min), which no pixel's tsum goes below.
+                    two = rec.two_sided
+
+                    def low(t, name):
+                        v = Signal(signed(Q + 3), name=name)
+                        m.d.comb += v.eq(quo - t)
+                        return Mux(two, clamp(v), cfg.k_min)
+                    m.d.sync += rec.k_lo_fx.eq(low(rec.thr_fx, "ksum_lo"))
+                    for c in range(1, FLOOR_COUNTS + 1):
+                        hi = Signal(signed(Q + 3), name=f"ksum_hi{c}")
+                        m.d.comb += hi.eq(quo + thr_c[c - 1])
+                        m.d.sync += [k_hi[c - 1].eq(clamp(hi)),
+                                     k_lo[c - 1].eq(low(thr_c[c - 1], f"ksum_lo{c}"))]
             with m.Case(_MeanState.DONE):
                 with m.If(o.ready):
                     m.d.sync += state.eq(_MeanState.IDLE)

@@ -9,6 +9,19 @@ window (from the MeanUnit) and the run-time inputs ``score`` (:class:`ScoreMode`
 - count test: ``count >= count_min``;
 - bit: ``TIME``, ``COUNT``, ``TIME_AND_COUNT`` (both) or ``TIME_OR_COUNT`` (either).
 
+Per-window time test (``config.per_window_test``; the golden ``Scanner.score(test=...)``):
+the time test of a pixel of ``c`` events is ``(tsum << F) > c * K_hi(c)`` or ``(tsum << F) <
+c * K_lo(c)``, and only inside the window's view clip (``clip_left <= col < acc_width -
+clip_right``, ``clip_top <= row < acc_height - clip_bottom``). The record brings ``c * K(c)``
+of ``c = 1..FLOOR_COUNTS`` ready (``small_hi``, ``small_lo``) and the two ``K`` of the larger
+counts (``k_fx``, ``k_lo_fx``; a one-sided window's ``K_lo`` is -1, which nothing passes, see
+the MeanUnit). Per read the column and row (counters beside ``addr``) give the clip bit, which
+travels with the read like ``K``; as the cell arrives ``count * K_lo`` is a second registered
+product beside ``count * K``, while the small-count products are selected by ``count``; then
+the high and low compares (each of the product or of the selected small value, by ``count >
+FLOOR_COUNTS``) are registered, and the bit combines them with the clip and the count test.
+Same stages, latency and credits as without it.
+
 ``score`` and ``count_min`` are sampled when a window's scan starts, so changing them between
 windows is safe; the PipelineConfig values are the intended ones (the golden model uses them).
 
@@ -25,18 +38,20 @@ the tests' register before the FIFO) never exceed its depth, so ``o_stream`` bac
 stops the issue of reads (never corrupts or drops) and a sink that keeps up sees one bit a
 clock. Latency from the record's transfer to the first bit: 8 clocks. Parameter
 ``mult_primitive`` (:data:`.dsp.MULT_PRIMITIVES`): the ``count * K`` product as fabric or as a
-MULT18X18D. The next window's scan starts on the clock after the last read of this one (its
-record is taken on that clock), so consecutive windows scan with no bubble; ``K``, the mode and
-``count_min`` travel with each read, so the reads still in flight keep their window's values.
+MULT18X18D (with the per-window time test, ``count * K_lo`` is a second one). The next window's
+scan starts on the clock after the last read of this one (its record is taken on that clock), so
+consecutive windows scan with no bubble; ``K``, the mode and ``count_min`` (and the time test's
+values) travel with each read, so the reads still in flight keep their window's values.
 """
 
 from __future__ import annotations
 
-from amaranth.hdl import Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from evcollide.golden.config import PipelineConfig
+from evcollide.golden.params import FLOOR_COUNTS
 
 from .accumulator import ScanPort
 from .bank import BANK_LATENCY
@@ -89,6 +104,20 @@ class Scanner(wiring.Component):
         cmin = Signal(lay.count_bits)
         ii, oi = self.i_info, self.o_info
 
+        test = cfg.per_window_test
+        if test:
+            # The window's time test (loaded with K at the scan's start) and the position of
+            # the next read: column and row step with ``addr`` (and wrap with it).
+            cw, ch = cfg.clip_bits
+            k_lo = Signal(signed(lay.k_bits))
+            small_hi = Signal(lay.small_prod)
+            small_lo = Signal(lay.small_prod)
+            col_lo, col_end = Signal(cw), Signal(cw)
+            row_lo, row_end = Signal(ch), Signal(ch)
+            col = Signal(range(cfg.acc_width))
+            row = Signal(range(cfg.acc_height))
+            col_last = Signal(init=cfg.acc_width == 1)
+
         # ---- issue --------------------------------------------------------------------------
         depth = self.FIFO_DEPTH
         m.submodules.bits = bits = StreamFIFO(1, depth)
@@ -124,6 +153,15 @@ class Scanner(wiring.Component):
                          last.eq(Mux(last, P == 1, addr + 1 == P - 1))]
             with m.If(last):
                 m.d.sync += scanning.eq(0)
+            if test:
+                # (col, row) of ``addr``: like ``last``, a flag keeps the column's wrap a
+                # flip-flop; ``last`` wraps both (the scan ends on the last row's last column).
+                W = cfg.acc_width
+                with m.If(col_last | last):
+                    m.d.sync += [col.eq(0), col_last.eq(W == 1),
+                                 row.eq(Mux(last, 0, row + 1))]
+                with m.Else():
+                    m.d.sync += [col.eq(col + 1), col_last.eq(col + 1 == W - 1)]
 
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
         # (issue & last, written from the flip-flops: one LUT)
@@ -141,6 +179,13 @@ class Scanner(wiring.Component):
                 mode.eq(self.score),
                 cmin.eq(self.count_min),
             ]
+            if test:
+                ip = ii.payload
+                m.d.sync += [
+                    k_lo.eq(ip.k_lo_fx), small_hi.eq(ip.small_hi), small_lo.eq(ip.small_lo),
+                    col_lo.eq(ip.clip_left), col_end.eq(cfg.acc_width - ip.clip_right),
+                    row_lo.eq(ip.clip_top), row_end.eq(cfg.acc_height - ip.clip_bottom),
+                ]
         out_xfer = self.o_stream.valid & self.o_stream.ready
         reserved_next = reserved + issue.as_unsigned() - out_xfer.as_unsigned()
         m.d.sync += [reserved.eq(reserved_next), room.eq(reserved_next < depth)]
@@ -148,11 +193,19 @@ class Scanner(wiring.Component):
         # ---- returning data: product, decision ----------------------------------------------
         # The window's K, mode and count_min travel with each read (the next window's scan may
         # start while the last reads of this one are in flight).
+        # (The time test's values and the read's clip bit, too.)
         tag = data.StructLayout({"valid": 1, "k_fx": signed(lay.k_bits), "mode": ScoreMode,
-                                 "cmin": unsigned(lay.count_bits)})
+                                 "cmin": unsigned(lay.count_bits),
+                                 **({"k_lo": signed(lay.k_bits), "small_hi": lay.small_prod,
+                                     "small_lo": lay.small_prod, "inside": 1} if test else {})})
         line = [Signal(tag, name=f"rd{n}") for n in range(BANK_LATENCY)]
         m.d.sync += [line[0].valid.eq(issue), line[0].k_fx.eq(k_fx), line[0].mode.eq(mode),
                      line[0].cmin.eq(cmin)]
+        if test:
+            m.d.sync += [line[0].k_lo.eq(k_lo), line[0].small_hi.eq(small_hi),
+                         line[0].small_lo.eq(small_lo),
+                         line[0].inside.eq((col >= col_lo) & (col < col_end)
+                                           & (row >= row_lo) & (row < row_end))]
         for a, b in zip(line, line[1:]):
             m.d.sync += b.eq(a)
         arrive = line[-1]
@@ -169,6 +222,12 @@ class Scanner(wiring.Component):
         m.d.sync += [q["valid"].eq(arrive.valid), q["count"].eq(cell.count),
                      q["tsum"].eq(cell.tsum), q["k_fx"].eq(arrive.k_fx),
                      q["mode"].eq(arrive.mode), q["cmin"].eq(arrive.cmin)]
+        if test:
+            q.update({"k_lo": Signal(signed(lay.k_bits), reset_less=True),
+                      "small_hi": Signal(lay.small_prod, reset_less=True),
+                      "small_lo": Signal(lay.small_prod, reset_less=True),
+                      "inside": Signal(reset_less=True)})
+            m.d.sync += [q[n].eq(arrive[n]) for n in ("k_lo", "small_hi", "small_lo", "inside")]
         p_valid = Signal()
         p_count = Signal(lay.count_bits, reset_less=True)
         p_tsh = Signal(lay.tsum_bits + F, reset_less=True)
@@ -183,6 +242,29 @@ class Scanner(wiring.Component):
             p_mode.eq(q["mode"]),
             p_cmin.eq(q["cmin"]),
         ]
+        if test:
+            # Beside the products: count * K_lo, the small-count products selected by count
+            # (count mod FLOOR_COUNTS picks among them, FLOOR_COUNTS a power of two: 4 -> 0;
+            # counts above FLOOR_COUNTS, and 0, use the products or are gated), whether the
+            # product counts, and the gate (count > 0 and inside the clip).
+            nsel = (FLOOR_COUNTS - 1).bit_length()
+            assert FLOOR_COUNTS == 1 << nsel, "the small-count select needs a power of two"
+            p_prod_lo = registered_product(m, "p_prod_lo", q["count"], q["k_lo"],
+                                           signed(cfg.widths()["count_times_K"][0]),
+                                           self._mult)
+            p_small_hi = Signal(signed(lay.k_bits + 2), reset_less=True)
+            p_small_lo = Signal(signed(lay.k_bits + 2), reset_less=True)
+            p_big = Signal(reset_less=True)
+            p_gate = Signal(reset_less=True)
+            sel = Cat(q["count"], Const(0, nsel))[:nsel]
+            with m.Switch(sel):
+                for v in range(FLOOR_COUNTS):
+                    idx = (v - 1) % FLOOR_COUNTS      # the index c - 1 of c = v (mod 2**nsel)
+                    with m.Case(v):
+                        m.d.sync += [p_small_hi.eq(q["small_hi"][idx]),
+                                     p_small_lo.eq(q["small_lo"][idx])]
+            m.d.sync += [p_big.eq(q["count"] > FLOOR_COUNTS),
+                         p_gate.eq((q["count"] != 0) & q["inside"])]
         # The two tests' results are registered before the mode selects the bit (their carry
         # chains then end at flip-flops, not at the bit FIFO's LUT RAM: a davis240 build's
         # critical path ran from p_tsh through the compare into the FIFO's write data).
@@ -190,8 +272,19 @@ class Scanner(wiring.Component):
         d_t_ok = Signal(reset_less=True)
         d_c_ok = Signal(reset_less=True)
         d_mode = Signal(ScoreMode, reset_less=True)
-        m.d.sync += [d_valid.eq(p_valid), d_t_ok.eq((p_count != 0) & (p_tsh > p_prod)),
-                     d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
+        m.d.sync += [d_valid.eq(p_valid), d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
+        if test:
+            # Each side's compare (of the product, or of the selected small-count product) is
+            # registered as the plain test's is; gate and sides combine in the bit's logic.
+            d_hi = Signal(reset_less=True)
+            d_lo = Signal(reset_less=True)
+            d_gate = Signal(reset_less=True)
+            m.d.sync += [d_hi.eq(Mux(p_big, p_tsh > p_prod, p_tsh > p_small_hi)),
+                         d_lo.eq(Mux(p_big, p_tsh < p_prod_lo, p_tsh < p_small_lo)),
+                         d_gate.eq(p_gate)]
+            m.d.comb += d_t_ok.eq(d_gate & (d_hi | d_lo))
+        else:
+            m.d.sync += d_t_ok.eq((p_count != 0) & (p_tsh > p_prod))
         bit = Mux(d_mode == ScoreMode.TIME, d_t_ok,
                   Mux(d_mode == ScoreMode.COUNT, d_c_ok,
                       Mux(d_mode == ScoreMode.TIME_AND_COUNT, d_t_ok & d_c_ok,

@@ -36,7 +36,8 @@ Structure and timing:
 - Only a small marker travels the pipeline for a window ``CLOSE``; its fields wait in a
   register (at most one ``CLOSE`` is in the pipeline, see below) and leave through a side FIFO
   together with the window's out-of-frame count (events the warp dropped plus the
-  WindowClock's ``invalid``) and ``thr_fx``.
+  WindowClock's ``invalid``) and ``thr_fx`` (and, where the configuration has them, the
+  window's ``erode_rank`` and time test fields from its coefficient set).
 
 Coefficients (``i_coeff``, one :data:`Layouts.coeffs` set per window, in window order): two
 buffers. The host fills the free buffer while the other serves the running window; an item of
@@ -53,7 +54,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import COEFF_NAMES, PipelineConfig
+from evcollide.golden.config import COEFF_NAMES, TEST_NAMES, PipelineConfig
 from evcollide.golden.model import WarpUnit as GoldenWarp
 
 from .checks import reject
@@ -360,6 +361,9 @@ class WarpUnit(wiring.Component):
             if cfg.per_window_rank:
                 m.d.sync += hold.data.close.erode_rank.eq(
                     Mux(cur, bufs[1].erode_rank, bufs[0].erode_rank))
+            if cfg.per_window_test:
+                m.d.sync += [hold.data.close[n].eq(Mux(cur, bufs[1][n], bufs[0][n]))
+                             for n in TEST_NAMES]
 
         s0 = {
             "valid": Signal(name="in_valid"), "close": Signal(name="in_close"),

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evcollide.golden.params import (MORPHOLOGIES, PROFILES, SCORES, WARP_REFERENCES, WARPS,
-                                     profile)
+from evcollide.golden.params import (FLOOR_Z_MAX, MORPHOLOGIES, PROFILES, SCORES,
+                                     WARP_REFERENCES, WARPS, profile)
 from evcollide.golden.types import Camera
 from evcollide.host.errors import InputError, write_json
 from evcollide.host.readers import FORMATS
@@ -90,6 +90,18 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g.add_argument("--moving-window-ms", type=float, default=None,
                    help="a profile with ego-motion modes (modes): the rotating windows' length "
                         "(20 ms); --window-ms sets the still ones'")
+    g.add_argument("--moving-two-sided", action=argparse.BooleanOptionalAction, default=None,
+                   help="a profile with ego-motion modes: the rotating windows' time test also "
+                        "passes pixels whose mean is the threshold before the global mean "
+                        "(the default profile: on)")
+    g.add_argument("--moving-floor-z", type=float, default=None, metavar="Z",
+                   help="a profile with ego-motion modes: a rotating window's pixel of c <= 4 "
+                        "events must pass max(threshold, Z / sqrt(12 c)) (0: off; the default "
+                        "profile's 1)")
+    g.add_argument("--moving-clip-view", action=argparse.BooleanOptionalAction, default=None,
+                   help="a profile with ego-motion modes: the rotating windows' time test only "
+                        "where the scene is in view at the window's start and end (the default "
+                        "profile: on)")
     g.add_argument("--threshold-ms", type=float, default=None,
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,
@@ -197,6 +209,22 @@ def _params(args):
         if moving_us < 100 or moving_us > 10_000_000:
             raise InputError.option("--moving-window-ms", f"must be in 0.1..10000, not "
                                     f"{args.moving_window_ms}")
+    moving_test = {}
+    for option, field in (("--moving-two-sided", "moving_two_sided"),
+                          ("--moving-floor-z", "moving_floor_z"),
+                          ("--moving-clip-view", "moving_clip_view")):
+        v = getattr(args, field, None)
+        if v is None:
+            continue
+        if field == "moving_floor_z":
+            if not (np.isfinite(v) and 0.0 <= v <= FLOOR_Z_MAX):
+                raise InputError.option(option, f"must be a number in [0, {FLOOR_Z_MAX}], not "
+                                        f"{v}")
+            v = float(v)
+        if not base.has_modes:
+            raise InputError.option(option, f"needs a profile with ego-motion modes (default), "
+                                    f"not {args.profile}")
+        moving_test[field] = v
     rank = getattr(args, "erode_rank", None)
     if rank is not None and not 1 <= rank <= 16:
         raise InputError.option("--erode-rank", f"must be in 1..16, not {rank}")
@@ -213,6 +241,8 @@ def _params(args):
             params = params.replace(moving_window_us=moving_us)
         except ValueError as e:
             raise InputError.option("--moving-window-ms", str(e)) from None
+    if moving_test:
+        params = params.replace(**moving_test)
     for option, field, ok, what, kind in (
             ("--flicker-lock", "flicker_lock", lambda v: 0.0 < v <= 1.0,
              "a number in (0, 1] or none", float),

@@ -134,7 +134,10 @@ def window_coeffs(config: PipelineConfig, params: AlgorithmParams, camera: Camer
     """One window's coefficients: the warp of ``omega_cam`` (``pinhole``; ``none``: all zero)
     and ``thr_fx`` from ``params.window_threshold(|omega_cam|)`` (b + a |omega|); on a
     configuration with per-window lengths (ranks) also the window's length (its opening's
-    erosion rank) from ``params``, one mode's parameters (``AlgorithmParams.for_mode``)."""
+    erosion rank) from ``params``, one mode's parameters (``AlgorithmParams.for_mode``); on
+    one with ``per_window_test`` its time test (``two_sided``, ``floor``, and the view clip's
+    margins from :func:`evcollide.golden.reference.view_margins`, as the float reference
+    computes them)."""
     w = np.asarray(omega_cam, dtype=np.float64).reshape(3)
     thr = threshold_fx(config, params.window_threshold(float(np.linalg.norm(w))))
     if warp == "pinhole":
@@ -146,7 +149,18 @@ def window_coeffs(config: PipelineConfig, params: AlgorithmParams, camera: Camer
     if config.variable_windows or config.per_window_rank:
         c = replace(c, window_us=int(params.window_us) if config.variable_windows else 0,
                     erode_rank=int(params.erode_rank) if config.per_window_rank else 0)
-    return c
+    if config.per_window_test:
+        clip = (0, 0, 0, 0)
+        if params.clip_view:
+            from evcollide.golden.reference import view_margins
+            clip = view_margins(0, int(params.window_us), w, camera, params, warp)
+        if params.floor_z and float(params.floor_z) != config.floor_z:
+            raise ValueError(f"the window's floor_z {params.floor_z} is not the "
+                             f"configuration's {config.floor_z}")
+        c = replace(c, two_sided=int(bool(params.two_sided)), floor=int(bool(params.floor_z)),
+                    clip_left=clip[0], clip_right=clip[1], clip_top=clip[2],
+                    clip_bottom=clip[3])
+    return config.check_coeffs(c)
 
 
 class CoeffSource:

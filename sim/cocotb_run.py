@@ -189,12 +189,14 @@ _WARP = {"width": 31, "height": 23, "binning": 2, "window_us": 2000}
 _D240 = {"preset": "davis240", "morphology": "close_open", "support": 1}
 #: The default profile's hardware at davis240's frame, as `evcollide build` elaborates it.
 _D240_DEFAULT = {"profile": "default", "frame": [240, 180]}
-#: The modes profile's hardware on a small frame: per-window lengths (800 to 2000 us) and
-#: per-window ranks of the opening's rank erosion, after the support filter.
+#: The modes profile's hardware on a small frame: per-window lengths (800 to 2000 us),
+#: per-window ranks of the opening's rank erosion, after the support filter, and per-window
+#: time tests (sides, significance floor, view clip; CoeffPlan draws them).
 _MODES = {"width": 16, "height": 12, "window_us": 2000, "window_min_us": 800,
-          "morphology": "open", "erode_rank": 8, "per_window_rank": True, "support": 1}
+          "morphology": "open", "erode_rank": 8, "per_window_rank": True, "support": 1,
+          "per_window_test": True, "floor_z": 1.0}
 COCOTB_CASES = {
-    # ego-motion modes: each window's length and erosion rank from its coefficient set
+    # ego-motion modes: each window's length, erosion rank and time test from its set
     "top_16x12_modes": (_top(_MODES), "evcollide.sim.tb_pipeline", {"config": _MODES},
                         r".*test_random.*"),
     # every stimulus, every pacing, on a 16 x 12 frame (one 4x4 opening)

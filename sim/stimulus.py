@@ -232,8 +232,9 @@ class CoeffPlan:
     ``real`` (uniform rates up to ``rate`` rad/s per axis) and ``extreme`` windows; ``thr``:
     threshold fractions drawn uniformly from the pair. On a configuration with per-window
     lengths (ranks) each set also draws its window's length, uniform in ``[window_min_us,
-    window_us]`` (its erosion rank, uniform in 1..15). ``plan(k)`` is cached, so any caller
-    sees the same set for window ``k``."""
+    window_us]`` (its erosion rank, uniform in 1..15); with per-window time tests, its
+    ``two_sided`` and ``floor`` bits and clip margins (:meth:`_test`). ``plan(k)`` is cached,
+    so any caller sees the same set for window ``k``."""
 
     def __init__(self, config: PipelineConfig, seed: int, *, rate: float = 20.0,
                  mix=(1, 6, 1), thr=(-0.05, 0.25)):
@@ -268,7 +269,23 @@ class CoeffPlan:
                                                                 cfg.window_us + 1)))
             if cfg.per_window_rank:
                 c = replace(c, erode_rank=int(self._rng.integers(1, 16)))
+            if cfg.per_window_test:
+                c = replace(c, **self._test())
             self._cache[n] = c
             self.kinds[n] = kind
         return self._cache[k]
+
+    def _test(self) -> dict:
+        """A per-window time test: random ``two_sided`` and ``floor`` (when the configuration
+        has a floor) bits and clip margins, each 0 half the time, the whole side one time in
+        twenty (the window passes no time test), else up to about half of it."""
+        cfg, rng = self.config, self._rng
+
+        def margin(top: int) -> int:
+            r = float(rng.random())
+            return 0 if r < 0.5 else top if r < 0.55 else int(rng.integers(1, top // 2 + 2))
+        return {"two_sided": int(rng.integers(0, 2)),
+                "floor": int(rng.integers(0, 2)) if cfg.floor_z else 0,
+                "clip_left": margin(cfg.acc_width), "clip_right": margin(cfg.acc_width),
+                "clip_top": margin(cfg.acc_height), "clip_bottom": margin(cfg.acc_height)}
 

@@ -86,10 +86,21 @@ def test_unknown_format(capsys, tmp_path):
     ("--threshold-cap", "high", "option --threshold-cap: must be a number in [-1, 1] or none"),
     ("--gate-rad-s", "-1", "option --gate-rad-s: must be a positive number or none"),
     ("--warp-reference", "end", "option --warp-reference: must be one of start, centre"),
+    ("--moving-floor-z", "4", "option --moving-floor-z: must be a number in [0, 3.0], not 4.0"),
+    ("--moving-floor-z", "nan", "option --moving-floor-z: must be a number in [0, 3.0]"),
 ])
 def test_bad_option_values(capsys, rec, option, value, needle):
     warp = [] if option == "--warp" else ["--warp", "none"]
     expect_error(capsys, needle, "detect", rec, *warp, f"{option}={value}")
+
+
+@pytest.mark.parametrize("option", ["--moving-two-sided", "--no-moving-clip-view",
+                                    "--moving-floor-z=1"])
+def test_moving_test_options_need_modes(capsys, rec, option):
+    name = option.split("=")[0].replace("--no-", "--")
+    expect_error(capsys, f"option {name}: needs a profile with ego-motion modes "
+                 f"(default), not still", "detect", rec, "--warp", "none", "--profile", "still",
+                 option)
 
 
 def test_unknown_option(capsys, rec):

@@ -248,7 +248,12 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     for one in (still, rot):       # the chain is shared: only the erosion's rank switches
         assert (one.morphology, one.support, one.warp_origin_us) == ("open", 1, 0)
     assert (still.erode_rank, rot.erode_rank) == (8, 12)
+    # the rotating windows' test (session 13): two-sided, floor z = 1, clipped to the view;
+    # the still windows keep the one-sided test of every pixel with an event
+    assert (rot.two_sided, rot.floor_z, rot.clip_view) == (True, 1.0, True)
+    assert (still.two_sided, still.floor_z, still.clip_view) == (False, 0.0, False)
     cfg = PipelineConfig.from_params(p, (240, 180))
+    assert cfg.per_window_test and cfg.floor_z == 1.0
     assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 8)
     assert cfg.variable_windows and cfg.per_window_rank
     # the smallest shift of the exact tau bound: the 20 ms multiplier fits a MULT18X18D's
@@ -259,6 +264,38 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     assert profile("still").window_lengths == (50_000, 50_000)
     assert not PipelineConfig.from_params(p.replace(moving_erode_rank=8), (240, 180)
                                           ).per_window_rank
+
+
+def test_per_window_test_parameters():
+    """The rotating windows' test travels to for_mode(True) only; a configuration of a
+    profile that uses it has per_window_test and the floor's z; the two modes share one z."""
+    p = AlgorithmParams(window_us=50_000, moving_window_us=20_000, moving_two_sided=True,
+                        moving_floor_z=1.0, moving_clip_view=True)
+    still, rot = p.for_mode(False), p.for_mode(True)
+    assert (still.two_sided, still.floor_z, still.clip_view) == (False, 0.0, False)
+    assert (rot.two_sided, rot.floor_z, rot.clip_view) == (True, 1.0, True)
+    assert not rot.moving_two_sided and rot.moving_floor_z == 0.0
+    cfg = PipelineConfig.from_params(p, (240, 180))
+    assert cfg.per_window_test and cfg.floor_z == 1.0
+    cfg = PipelineConfig.from_params(p.replace(moving_floor_z=0.0), (240, 180))
+    assert cfg.per_window_test and cfg.floor_z == 0.0
+    assert not PipelineConfig.from_params(p.replace(moving_two_sided=False, moving_floor_z=0.0,
+                                                    moving_clip_view=False), (240, 180)
+                                          ).per_window_test
+    with pytest.raises(ValueError, match=re.escape("the two modes' floor_z must be one value")):
+        PipelineConfig.from_params(p.replace(floor_z=2.0), (240, 180))
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(two_sided=1), "two_sided must be True or False, not 1"),
+    (dict(floor_z=-0.5), "floor_z must be a number in [0, 3.0], not -0.5"),
+    (dict(floor_z=True), "floor_z must be a number in [0, 3.0], not True"),
+    (dict(moving_floor_z=4.0), "moving_floor_z must be a number in [0, 3.0], not 4.0"),
+    (dict(moving_clip_view=True), "need ego-motion modes (moving_window_us)"),
+])
+def test_time_test_parameters_are_checked(kw, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        AlgorithmParams(**kw)
 
 
 @pytest.mark.parametrize("kw, message", [

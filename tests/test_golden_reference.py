@@ -9,7 +9,7 @@ import pytest
 from evcollide.golden.config import COEFF_NAMES, PipelineConfig, WindowCoeffs
 from evcollide.golden.model import GoldenPipeline, WarpUnit
 from evcollide.golden.params import AlgorithmParams
-from evcollide.golden.reference import process_window
+from evcollide.golden.reference import clip_mask, process_window, view_margins
 from evcollide.golden.types import Camera, Imu, make_events
 from evcollide.golden.warp import warp_pinhole
 from evcollide.host.cluster import cluster_mask
@@ -239,6 +239,107 @@ def test_saturated_pixels_leave_the_mean_and_the_mask_as_the_float_reference_has
     assert abs(mean_g - mean_f) < 1.5 / (1 << T), (mean_g, mean_f)
     diff = np.count_nonzero(g.score_mask != f.score_mask)
     assert diff <= 0.002 * np.count_nonzero(f.score_mask), (diff, np.count_nonzero(f.score_mask))
+
+
+# ---- the per-window time test: two-sided, floor, view clip ---------------------------------------
+
+def test_view_margins():
+    """No rotation: the whole frame. A yaw (about the camera's y axis) of 2 rad/s over 20 ms
+    moves the scene ~8 px at the centre and ~11.5 px at the border: the strip that leaves
+    the view is clipped on one side only, the other rotation sense clips the other side;
+    binning halves the margins (a bin is in view only when all its pixels are); a rotation
+    that moves the scene by more than the frame leaves nothing in view."""
+    cam = CAMERAS["davis240"][0]
+    p = AlgorithmParams(window_us=20_000)
+    assert view_margins(0, 20_000, np.zeros(3), cam, p) == (0, 0, 0, 0)
+    left, right, top, bottom = view_margins(0, 20_000, np.array([0, 2.0, 0]), cam, p)
+    assert 10 <= left <= 13 and right == 0 and max(top, bottom) <= 3
+    back = view_margins(0, 20_000, np.array([0, -2.0, 0]), cam, p)
+    assert back[0] == 0 and 10 <= back[1] <= 13
+    b2 = view_margins(0, 20_000, np.array([0, 2.0, 0]), cam, p.replace(binning=2))
+    assert b2[0] in (left // 2, left // 2 + 1) and b2[1] == 0
+    assert view_margins(0, 20_000, np.array([0, 0, 1.0]), cam, p, warp="none") == (0, 0, 0, 0)
+    gone = view_margins(0, 20_000, np.array([0, 80.0, 0]), cam, p)
+    assert not clip_mask((180, 240), gone).any()
+    keep = clip_mask((180, 240), (left, right, top, bottom))
+    assert keep.sum() == (240 - left - right) * (180 - top - bottom)
+    assert keep[top, left] and not keep[top, left - 1]
+
+
+def test_float_reference_two_sided_floor_and_clip():
+    """One 20 ms window, warp none, threshold 0.15: a background of pixels with 8 events
+    spread over the window; pixel A holds 5 early events (0-10 % of the window), B one event
+    at 75 % (score ~0.25: above 0.15, below the floor's 0.289 for one event), C one event at
+    95 %, D 5 late events at 80-90 % in the clip's margin."""
+    cam = Camera(64, 48)
+    W, t0 = 20_000, 100_000
+    rng = np.random.default_rng(5)
+    xs, ys, ts = [], [], []
+    for yy in range(10, 40):
+        for xx in range(10, 50, 3):
+            xs += [xx] * 8
+            ys += [yy] * 8
+            ts += list(np.linspace(0, W - 1, 8).astype(int))
+    for (x, y), times in {(5, 5): rng.integers(0, W // 10, 5), (6, 5): [3 * W // 4],
+                          (7, 5): [19 * W // 20], (62, 20): rng.integers(8 * W // 10,
+                                                                          9 * W // 10, 5)
+                          }.items():
+        xs += [x] * len(times)
+        ys += [y] * len(times)
+        ts += list(times)
+    order = np.argsort(ts, kind="stable")
+    ev = make_events(np.asarray(ts)[order] + t0, np.asarray(xs)[order], np.asarray(ys)[order],
+                     np.ones(len(ts), dtype=np.int8))
+    base = AlgorithmParams(window_us=W, threshold=0.15, morphology="none")
+
+    def bits(params):
+        m = process_window(ev, t0, np.zeros(3), cam, params, warp="none").score_mask
+        return [bool(m[5, 5]), bool(m[5, 6]), bool(m[5, 7]), bool(m[20, 62])]
+
+    assert bits(base) == [False, True, True, True]
+    assert bits(base.replace(two_sided=True)) == [True, True, True, True]
+    assert bits(base.replace(floor_z=1.0)) == [False, False, True, True]
+    assert bits(base.replace(two_sided=True, floor_z=1.0)) == [True, False, True, True]
+    # the clip with no rotation is the whole frame: nothing changes
+    assert bits(base.replace(two_sided=True, clip_view=True)) == [True, True, True, True]
+    m = process_window(ev, t0, np.zeros(3), cam, base.replace(two_sided=True),
+                       warp="none").score_mask
+    assert not m[12, 12:48].any(), "the background (events spread evenly) never passes"
+
+
+@pytest.mark.parametrize("preset", ["davis240", "hd_bin4"])
+def test_per_window_test_masks_match_float_reference(preset):
+    """The rotating windows' test of the default (two-sided, floor z = 1, view clip; 20 ms,
+    threshold 0.15, 12-of-16 erosion) in the golden model against the float reference, at
+    rates up to 10 rad/s: the clip margins are the same integers (the host computes them with
+    the float reference's function) and the detections identical in >= 95 % of the windows."""
+    cam, b = CAMERAS[preset]
+    params = AlgorithmParams(window_us=20_000, threshold=0.15, erode_rank=12, support=1,
+                             eps=20.0, binning=b, two_sided=True, floor_z=1.0,
+                             clip_view=True)
+    cfg = PipelineConfig.from_params(params, cam)
+    assert cfg.per_window_test and cfg.floor_z == 1.0
+    gp = GoldenPipeline(cfg)
+    rng = np.random.default_rng(21)
+    n_points = int(cam.width * cam.height / 43_200 * 3000 * (1 if b == 1 else 0.3))
+    per_px = 3.0 if b == 1 else 0.6
+    same, found, clipped, windows = 0, 0, 0, 30
+    for k in range(windows):
+        om = random_omega(rng, 10.0)
+        t0 = 20_000 * k
+        ev = synth_window(rng, cam, om, t0, cfg.window_us, n_points, per_px)
+        c = window_coeffs(cfg, params, cam, om)
+        assert (c.clip_left, c.clip_right, c.clip_top, c.clip_bottom) == view_margins(
+            t0, params.window_us, om, cam, params)
+        assert c.two_sided == 1 and c.floor == 1
+        clipped += (c.clip_left + c.clip_right + c.clip_top + c.clip_bottom) > 0
+        g = gp.process_window(ev, k, t0, c)
+        f = process_window(ev, t0, om, cam, params)
+        dg, df = cluster_mask(g.mask, scale=b), cluster_mask(f.mask, scale=b)
+        same += boxes(dg) == boxes(df)
+        found += len(df) > 0
+    assert clipped >= windows // 2 and found >= windows // 3, (clipped, found)
+    assert same >= 0.95 * windows, f"{preset}: identical detections in {same}/{windows}"
 
 
 # ---- host coefficients --------------------------------------------------------------------------

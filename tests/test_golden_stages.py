@@ -296,7 +296,76 @@ def test_mean_unit():
         mu.compute(1, 0, 16385)
 
 
+def test_mean_unit_time_test():
+    """The per-window time test's K values (T = 10, F = 4: one window = 16384): the floor's
+    table rounds z / sqrt(12 c) * 16384 for c = 1..4; a window with the floor tests a pixel of
+    c events against max(thr_fx, table[c - 1]); K_lo mirrors K_hi about the mean."""
+    cfg = PipelineConfig(3, 2, time_bits=10, per_window_test=True, floor_z=1.0)
+    assert cfg.floor_table == (4730, 3344, 2731, 2365)
+    mu = MeanUnit(cfg)
+    t = mu.time_test(8000, WindowCoeffs(thr_fx=2458, two_sided=1, floor=1, clip_left=2))
+    assert t.k_hi == (12730, 11344, 10731, 10458, 10458)
+    assert t.k_lo == (3270, 4656, 5269, 5542, 5542)
+    assert t.clip == (2, 0, 0, 0)
+    t = mu.time_test(8000, WindowCoeffs(thr_fx=2458))
+    assert t.k_hi == (10458,) * 5 and t.k_lo is None
+    # clamped as K_fx: [-1, 2**(T+F) - 1]
+    t = mu.time_test(1000, WindowCoeffs(thr_fx=16000, two_sided=1))
+    assert t.k_hi == (16383,) * 5 and t.k_lo == (-1,) * 5
+    assert MeanUnit(PipelineConfig(3, 2, time_bits=10)).time_test(
+        8000, WindowCoeffs(thr_fx=2458)) is None
+
+
+def test_per_window_test_coefficients_are_checked():
+    plain = PipelineConfig(3, 2, time_bits=10)
+    with pytest.raises(ValueError, match=r"^two_sided must be 0 \(this configuration has no "
+                                         r"per-window time test\), not 1$"):
+        plain.check_coeffs(WindowCoeffs(two_sided=1))
+    cfg = PipelineConfig(3, 2, time_bits=10, per_window_test=True)
+    assert cfg.floor_table == (0, 0, 0, 0)
+    with pytest.raises(ValueError, match=r"^floor must be 0 \(this configuration has no floor"):
+        cfg.check_coeffs(WindowCoeffs(floor=1))
+    with pytest.raises(ValueError, match=r"^clip_left must be in \[0, 3\], not 4$"):
+        cfg.check_coeffs(WindowCoeffs(clip_left=4))
+    with pytest.raises(ValueError, match=r"^two_sided must be 0 or 1, not 2$"):
+        cfg.check_coeffs(WindowCoeffs(two_sided=2))
+    with pytest.raises(ValueError, match="^floor_z needs per_window_test"):
+        PipelineConfig(3, 2, floor_z=1.0)
+
+
 # ---- Scanner ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("two_sided, floor, clip, want", [
+    (1, 1, (0, 0, 0, 0), [[1, 0, 1, 0], [1, 1, 0, 0]]),
+    (1, 0, (0, 0, 0, 0), [[1, 1, 1, 0], [1, 1, 0, 1]]),
+    (0, 1, (0, 0, 0, 0), [[1, 0, 0, 0], [1, 1, 0, 0]]),
+    (0, 0, (0, 0, 0, 0), [[1, 1, 0, 0], [1, 1, 0, 1]]),
+    (1, 1, (1, 0, 0, 1), [[0, 0, 1, 0], [0, 0, 0, 0]]),
+    (1, 1, (0, 2, 1, 0), [[0, 0, 0, 0], [1, 1, 0, 0]]),
+    (1, 1, (4, 0, 0, 0), [[0, 0, 0, 0], [0, 0, 0, 0]]),
+])
+def test_scanner_per_window_test(two_sided, floor, clip, want):
+    """Mean tau 500 (mean_fx 8000), thr_fx 2458 (0.15 of the window), floor z = 1 (T = 10, F
+    = 4). Pixels (count, tsum) and why: (1, 900): 14400 > 12730 passes high with or without
+    the floor; (1, 700): 11200 passes 10458 but not the floor's 12730; (2, 300): 4800 below
+    2 * 4656 = 9312 (the floor's K_lo) and 2 * 5542: the low side only; (5, 2500): at the
+    mean; (5, 3500): 56000 > 5 * 10458; (4, 2720): 43520 > 4 * 10458 (the table's 2365 is
+    below thr); (0, 0): empty; (3, 1990): 31840 passes 3 * 10458 = 31374, not 3 * 10731."""
+    cfg = PipelineConfig(4, 2, time_bits=10, per_window_test=True, floor_z=1.0)
+    count = np.array([[1, 1, 2, 5], [5, 4, 0, 3]], np.int32)
+    tsum = np.array([[900, 700, 300, 2500], [3500, 2720, 0, 1990]], np.int32)
+    coeffs = WindowCoeffs(thr_fx=2458, two_sided=two_sided, floor=floor, clip_left=clip[0],
+                          clip_right=clip[1], clip_top=clip[2], clip_bottom=clip[3])
+    test = MeanUnit(cfg).time_test(8000, cfg.check_coeffs(coeffs))
+    sc = Scanner(cfg)
+    got = sc.score(count, tsum, 10458, test=test)
+    assert got.astype(int).tolist() == want
+    touched = np.flatnonzero(count)[::-1]
+    assert (sc.score(count, tsum, 10458, touched, test) == got).all()
+    # the one-sided K of the plain test gives the same bits as a test without floor and sides
+    if (two_sided, floor, clip) == (0, 0, (0, 0, 0, 0)):
+        assert (sc.score(count, tsum, 10458) == got).all()
+
 
 @pytest.mark.parametrize("score, want", [
     ("time", [[False, True, False], [False, False, True]]),

@@ -319,3 +319,56 @@ def test_per_window_lengths_and_ranks_match_golden(paced):
     compare(res, exp, "per-window ranks")
     assert len({coeffs(k, 0).erode_rank for k in range(len(exp))}) >= 5
     assert sum(len(e.pixels) for e in exp) > 0
+
+
+# ---- per-window time tests --------------------------------------------------------------------
+
+#: (two_sided, floor, clip_left, clip_right, clip_top, clip_bottom) of the windows in turn: none,
+#: each part alone, partial clips, a clip of everything, all together
+TESTS = ((0, 0, 0, 0, 0, 0), (1, 0, 0, 0, 0, 0), (0, 1, 0, 0, 0, 0), (1, 1, 3, 2, 1, 4),
+         (0, 0, 0, 0, 6, 0), (1, 1, 16, 0, 0, 0), (0, 1, 8, 8, 0, 0), (1, 0, 0, 5, 0, 12),
+         (1, 1, 1, 1, 1, 1), (0, 0, 2, 0, 0, 3), (1, 1, 0, 0, 0, 0))
+
+
+def time_test_source(cfg, seed, tests=TESTS, **kw):
+    """length_source's sets with the time tests of ``tests`` in turn."""
+    from dataclasses import replace
+    from evcollide.golden.config import TEST_NAMES
+    base = length_source(cfg, seed, **kw)
+    return lambda k, t: replace(base(k, t), **dict(zip(TEST_NAMES, tests[k % len(tests)])))
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_per_window_time_tests_match_golden(paced):
+    # the modes' hardware with per-window time tests: each set carries its window's length,
+    # rank, sides, floor and view clip; with pacing the coefficients come late, the input
+    # idles and the output stalls
+    cfg = PipelineConfig(**{**VAR_CFG, "erode_rank": 8, "per_window_rank": True,
+                            "per_window_test": True, "floor_z": 1.0})
+    ev = synthetic_events(cfg, 8, 60, seed=8, blob=6)
+    coeffs = time_test_source(cfg, 9, ranks=(8, 12, 5, 15, 1, 10), thr=0.05)
+    kw = dict(src=Pacing(0.2, 4, 1), snk=Pacing(0.1, 20, 2), csrc=Pacing(0.3, 60, 3)) \
+        if paced else {}
+    res = simulate_pipeline(cfg, ev, coeffs, name=f"pipeline_tests_{paced}", **kw)
+    exp = expected_windows(cfg, ev, coeffs)
+    compare(res, exp, "per-window time tests")
+    assert len(exp) > len(TESTS) and sum(len(e.pixels) for e in exp) > 0
+    # the time tests change masks (so a hardware that ignored them would fail)
+    from dataclasses import replace
+    plain = expected_windows(cfg, ev, lambda k, t: replace(coeffs(k, t), two_sided=0, floor=0,
+                                                            clip_left=0, clip_right=0,
+                                                            clip_top=0, clip_bottom=0))
+    assert sum(not np.array_equal(e.pixels, p.pixels) for e, p in zip(exp, plain)) >= 3
+
+
+def test_per_window_time_tests_on_board_multipliers(monkeypatch):
+    # count * K_lo in a second MULT18X18D beside count * K (K_lo -1 on one-sided windows)
+    import evcollide.hdl.dsp as dsp
+    from evcollide.hdl.testbench import MULT18X18DModel
+    monkeypatch.setattr(dsp, "Instance", MULT18X18DModel)
+    cfg = PipelineConfig(**{**VAR_CFG, "per_window_test": True, "floor_z": 1.0})
+    ev = synthetic_events(cfg, 6, 60, seed=5, blob=6)
+    coeffs = time_test_source(cfg, 7, thr=0.05)
+    res = simulate_pipeline(cfg, ev, coeffs, src=Pacing(0.2, 4, 1), name="pipeline_tests_dsp",
+                            mult_primitive="mult18x18d")
+    compare(res, expected_windows(cfg, ev, coeffs), "per-window time tests, mult18x18d")

@@ -1,10 +1,13 @@
-"""Scanner against golden.model.Scanner: every score mode, ties, clearing, backpressure."""
+"""Scanner against golden.model.Scanner: every score mode, ties, clearing, backpressure, and
+the per-window time test (two-sided, floor, view clip)."""
 
 import numpy as np
 import pytest
 
-from evcollide.golden.config import PipelineConfig
+from evcollide.golden.config import TEST_NAMES, PipelineConfig, WindowCoeffs
+from evcollide.golden.model import MeanUnit as GoldenMean
 from evcollide.golden.model import Scanner as GoldenScanner
+from evcollide.golden.params import FLOOR_COUNTS
 from evcollide.hdl.bank import BANK_LATENCY
 from evcollide.hdl.layouts import ScoreMode, layouts
 from evcollide.hdl.scanner import Scanner
@@ -26,16 +29,19 @@ def make_window(rng, k_fx, ties=True):
     return count.astype(np.int64), tsum.astype(np.int64)
 
 
-def run_scanner(windows, mode, count_min, snk=None):
-    """``windows``: list of (k_fx, count, tsum, empty). A Python model of the bank answers the
-    scan port with BANK_LATENCY clocks of delay and clears behind the read."""
+def run_scanner(windows, mode, count_min, snk=None, cfg=CFG, extra=None):
+    """``windows``: list of (k_fx, count, tsum, empty); ``extra``: per window, more record
+    fields (the time test's). A Python model of the bank answers the scan port with
+    BANK_LATENCY clocks of delay and clears behind the read."""
+    CFG = cfg
     dut = Scanner(CFG)
     lay = layouts(CFG)
     mem = [None, None]
     recs = []
     for n, (k_fx, count, tsum, empty) in enumerate(windows):
         recs.append(lay.window_info.const({"window": n, "k_fx": k_fx, "bank": n % 2,
-                                           "empty": int(empty), "n": int(count.sum())}))
+                                           "empty": int(empty), "n": int(count.sum()),
+                                           **(extra[n] if extra else {})}))
 
     async def producer(ctx):
         await stream_send(ctx, dut.i_info, recs, Pacing(0.3, 10, 1))
@@ -127,3 +133,132 @@ def test_one_bit_per_clock_and_stall_by_backpressure():
     # A sink paused for long bursts: the bits are the same (checked against full rate).
     got2, _, _ = run_scanner(windows, ScoreMode.TIME, 1, snk=Pacing(0.05, 40, 5))
     assert got2["bits"].payloads == got["bits"].payloads
+
+
+# ---- per-window time test ----------------------------------------------------------------------
+TEST_CFG = PipelineConfig(width=16, height=12, per_window_test=True, floor_z=1.0)
+
+
+def scan_record(cfg, mean_fx, coeffs):
+    """The MeanUnit's record fields for ``coeffs`` (its contract, from the golden
+    ``MeanUnit.time_test``): ``k_fx``, ``k_lo_fx`` and the small-count products."""
+    g = GoldenMean(cfg)
+    tt = g.time_test(mean_fx, coeffs)
+    lo = tt.k_lo if tt.k_lo is not None else (cfg.k_min,) * (FLOOR_COUNTS + 1)
+    rec = {"k_fx": tt.k_hi[FLOOR_COUNTS], "k_lo_fx": lo[FLOOR_COUNTS],
+           "small_hi": [c * tt.k_hi[c - 1] for c in range(1, FLOOR_COUNTS + 1)],
+           "small_lo": [c * lo[c - 1] for c in range(1, FLOOR_COUNTS + 1)],
+           **{n: getattr(coeffs, n) for n in TEST_NAMES}}
+    return rec, tt
+
+
+def time_test_window(cfg, rng, mean_fx, coeffs):
+    """count/tsum of a window around ``mean_fx``: every count 1..FLOOR_COUNTS + 1, saturated
+    counts, zeros; pixel means spread over both sides of the thresholds, and exact ties."""
+    P, F, tmax = cfg.pixels, cfg.frac_bits, (1 << cfg.time_bits) - 1
+    count = rng.choice(np.r_[0, 1, 2, 3, 4, 5, 6, 17, cfg.count_max], P,
+                       p=[.2, .12, .12, .12, .12, .06, .06, .05, .15])
+    spread = rng.normal(0.0, 0.35, P) * (1 << (cfg.time_bits + F))
+    tsum = np.clip(np.round(count * (mean_fx + spread) / (1 << F)), 0, count * tmax)
+    _, tt = scan_record(cfg, mean_fx, coeffs)
+    sel = np.minimum(np.maximum(count, 1), FLOOR_COUNTS + 1) - 1
+    for ks, frac in ((tt.k_hi, 0.1), (tt.k_lo, 0.1)):
+        if ks is None:
+            continue
+        prod = count * np.asarray(ks)[sel]
+        pick = (prod % (1 << F) == 0) & (prod >= 0) & (count > 0) & (rng.random(P) < frac)
+        tsum[pick] = prod[pick] >> F        # (tsum << F) == c * K(c): neither side passes
+    return count.astype(np.int64), tsum.astype(np.int64)
+
+
+@pytest.mark.parametrize("score", ["time", "time_or_count"])
+def test_per_window_time_test_matches_golden(score):
+    cfg = TEST_CFG.replace(score=score, count_min=5)
+    rng = np.random.default_rng(40 + len(score))
+    W, H = cfg.acc_width, cfg.acc_height
+    one = 1 << (cfg.time_bits + cfg.frac_bits)
+    # (two_sided, floor, clip): every combination of the bits, no clip, partial clips, a clip
+    # that keeps one pixel, and ones that cover everything
+    clips = [(0, 0, 0, 0), (3, 5, 2, 1), (0, W, 0, 0), (W - 1, 0, H - 1, 0), (5, 4, 0, H),
+             (W // 2, W - W // 2, 0, 0), (1, 1, 1, 1), (0, 0, 4, 0)]
+    windows, extra, tests = [], [], []
+    for n in range(12):
+        two, fl = n % 2, (n // 2) % 2
+        left, right, top, bottom = clips[n % len(clips)]
+        mean = int(rng.integers(0, ((1 << cfg.time_bits) - 1) << cfg.frac_bits))
+        thr = int(rng.choice([0, one // 50, one // 10, one // 3, -one // 20,
+                              int(rng.integers(cfg.thr_min, cfg.thr_max + 1))]))
+        if n == 9:
+            mean, thr = 0, cfg.thr_max            # every K clamped
+        c = WindowCoeffs(thr_fx=thr, two_sided=two, floor=fl, clip_left=left,
+                         clip_right=right, clip_top=top, clip_bottom=bottom)
+        cfg.check_coeffs(c)
+        rec, tt = scan_record(cfg, mean, c)
+        count, tsum = time_test_window(cfg, rng, mean, c)
+        windows.append((rec.pop("k_fx"), count, tsum, n == 5))
+        extra.append(rec)
+        tests.append(tt)
+    got, done, cleared = run_scanner(windows, MODES[score], cfg.count_min,
+                                     snk=Pacing(0.2, 12, 4), cfg=cfg, extra=extra)
+    g = GoldenScanner(cfg)
+    bits = np.array(got["bits"].payloads, dtype=bool)
+    pos, n_set = 0, 0
+    for n, ((k, c, t, empty), tt) in enumerate(zip(windows, tests)):
+        if empty:
+            continue
+        exp = g.score(c.reshape(H, W), t.reshape(H, W), k, test=tt).ravel()
+        plain = g.score(c.reshape(H, W), t.reshape(H, W), k).ravel()
+        out = bits[pos:pos + cfg.pixels]
+        pos += cfg.pixels
+        n_set += int(exp.sum())
+        bad = np.flatnonzero(out != exp)
+        assert bad.size == 0, (
+            f"{score} window {n} ({extra[n]}): pixel {bad[0]} (row {bad[0] // W}, col "
+            f"{bad[0] % W}) bit {int(out[bad[0]])}, golden {int(exp[bad[0]])} (count "
+            f"{c[bad[0]]}, tsum {t[bad[0]]})")
+        if n in (1, 2, 3) and score == "time":
+            # the low side, the floor and the clip each change bits (the test can fail)
+            assert (exp != plain).any(), f"window {n}: the time test changes no bit"
+    assert n_set > 0 and pos == bits.size
+    assert got["info"] == list(range(len(windows)))
+    assert len(done) == 11 and all(cleared)
+
+
+def test_per_window_time_test_full_rate_and_backpressure():
+    # one bit a clock with a sink that keeps up (no stage more than the plain test's), and
+    # the same bits with long sink pauses
+    cfg = TEST_CFG
+    rng = np.random.default_rng(7)
+    windows, extra = [], []
+    for n in range(3):
+        c = WindowCoeffs(thr_fx=300 * n, two_sided=1, floor=1, clip_left=n, clip_bottom=2)
+        rec, _ = scan_record(cfg, 20_000, c)
+        windows.append((rec.pop("k_fx"), *time_test_window(cfg, rng, 20_000, c), False))
+        extra.append(rec)
+    got, _, _ = run_scanner(windows, ScoreMode.TIME, 1, cfg=cfg, extra=extra)
+    cyc = np.array(got["bits"].cycles)
+    assert (np.diff(cyc) == 1).all(), f"gap of {np.diff(cyc).max()} clocks between bits"
+    got2, _, _ = run_scanner(windows, ScoreMode.TIME, 1, snk=Pacing(0.05, 40, 5), cfg=cfg,
+                             extra=extra)
+    assert got2["bits"].payloads == got["bits"].payloads
+
+
+def test_latency_unchanged_by_the_time_test():
+    # the first bit as many clocks after the record's transfer on both kinds of configuration
+    lat = []
+    for cfg in (CFG, TEST_CFG):
+        dut = Scanner(cfg)
+        lay = layouts(cfg)
+        rec = lay.window_info.const({"k_fx": 5, "n": 1})
+        cyc, got = [], {}
+
+        async def producer(ctx):
+            await stream_send(ctx, dut.i_info, [rec], cycles=cyc)
+
+        async def sinks(ctx):
+            ctx.set(dut.o_info.ready, 1)
+            got["b"] = await stream_collect(ctx, dut.o_stream, count=1)
+
+        run_simulation(dut, [producer, sinks], max_cycles=200, name="scanner_latency")
+        lat.append(got["b"].cycles[0] - cyc[0])
+    assert lat[0] == lat[1], f"latency {lat[1]} with the time test, {lat[0]} without"

@@ -299,3 +299,51 @@ def test_per_window_lengths_every_window(small):
     got, _ = run_session(cfg, wins, coeffs)
     exp = check_all(cfg, wins, coeffs, got, "per-window lengths")
     assert len(exp) > 8 and sum(g.mask.sum() for g in exp) > 0
+
+
+def test_per_window_time_tests_every_window(small):
+    # The modes' hardware with per-window time tests: each coefficient set carries its
+    # window's length, erosion rank, sides, floor and view clip (CoeffPlan draws them); every
+    # window equal to the golden model, count and time-sum images and score mask included,
+    # windows offered back to back (closes wait for scans: stalls) and paced.
+    from dataclasses import replace
+    from evcollide.golden.config import TEST_NAMES
+    from evcollide.host.windows import Window
+    cfg = small.replace(window_min_us=800, morphology="open", erode_rank=8, support=1,
+                        per_window_rank=True, per_window_test=True, floor_z=1.0)
+    ev = random_stream(small, 10, seed=31, max_events=2 * small.pixels)
+    lengths = (2000, 800, 1200, 800, 2000, 1600)
+    plan = CoeffPlan(cfg, 6)
+    wins, coeffs, t, k = [], [], int(ev["t"][0]), 0
+    while t <= int(ev["t"][-1]):
+        w_k = lengths[k % len(lengths)]
+        sel = (ev["t"] >= t) & (ev["t"] < t + w_k)
+        wins.append(Window(k, t, t + w_k, ev[sel]))
+        coeffs.append(replace(plan(k), window_us=w_k))
+        t, k = t + w_k, k + 1
+    got, _ = run_session(cfg, wins, coeffs)
+    exp = check_all(cfg, wins, coeffs, got, "per-window time tests")
+    assert len(exp) > 10 and sum(g.mask.sum() for g in exp) > 0
+    assert sum(r.stall_cycles for r in got) > 0, "closes must wait for scans"
+    t0 = wins[0].t_start_us
+    off = cfg.pixels + 64
+
+    def due(w):  # 100 MHz: 100 clocks a microsecond
+        return {"due": off + (w.events["t"].astype(np.int64) - t0) * 100,
+                "tick_due": off + (w.t_end_us - t0) * 100}
+    got2, _ = run_session(cfg, wins, coeffs, due=due)
+    check_all(cfg, wins, coeffs, got2, "per-window time tests, paced")
+    # one by one: the close-to-mask time within the frame bound (no clock more than without)
+    got3, _ = run_session(cfg, wins, coeffs, one_by_one=True)
+    check_all(cfg, wins, coeffs, got3, "per-window time tests, one by one")
+    W, H = cfg.acc_width, cfg.acc_height
+    for r in got3:
+        assert r.done_cycle - r.close_cycle <= W * H + 4 * W + 100, \
+            f"window {r.index}: close to mask {r.done_cycle - r.close_cycle} clocks"
+    # the draws exercise every part, and the tests change score masks
+    for n in TEST_NAMES:
+        assert any(getattr(c, n) for c in coeffs), f"no window with {n}"
+    assert any(c.clip_left + c.clip_right >= cfg.acc_width for c in coeffs)
+    plain = golden_windows(cfg, wins, [replace(c, **{n: 0 for n in TEST_NAMES})
+                                       for c in coeffs])
+    assert sum((g.score_mask != p.score_mask).any() for g, p in zip(exp, plain)) >= 3
