@@ -12,6 +12,23 @@ from evcollide.hdl.mean_unit import MeanUnit
 from evcollide.hdl.testbench import Pacing, run_simulation, stream_collect, stream_send
 
 
+def run_paced(cfg, recs, name):
+    """The MeanUnit of ``cfg`` on the window records ``recs``, both sides paused at random;
+    ``{"t": the collected output}``."""
+    dut = MeanUnit(cfg)
+    got = {}
+
+    async def producer(ctx):
+        await stream_send(ctx, dut.i_stream, recs, Pacing(0.3, 5, 1))
+
+    async def consumer(ctx):
+        got["t"] = await stream_collect(ctx, dut.o_stream, count=len(recs),
+                                        pacing=Pacing(0.3, 5, 2))
+
+    run_simulation(dut, [producer, consumer], max_cycles=40 * len(recs) + 100, name=name)
+    return got
+
+
 @pytest.mark.parametrize("binning", [1, 2])
 def test_mean_and_k_match_golden(binning):
     cfg = PipelineConfig(width=16, height=12, binning=binning)
@@ -29,17 +46,7 @@ def test_mean_and_k_match_golden(binning):
     recs = [lay.window_info.const({"window": k, "n": n, "s": s, "thr_fx": thr,
                                    "empty": int(n == 0), "events_in": k + 1})
             for k, (n, s, thr) in enumerate(cases)]
-    dut = MeanUnit(cfg)
-    got = {}
-
-    async def producer(ctx):
-        await stream_send(ctx, dut.i_stream, recs, Pacing(0.3, 5, 1))
-
-    async def consumer(ctx):
-        got["t"] = await stream_collect(ctx, dut.o_stream, count=len(recs),
-                                        pacing=Pacing(0.3, 5, 2))
-
-    run_simulation(dut, [producer, consumer], max_cycles=40 * len(recs) + 100, name="mean")
+    got = run_paced(cfg, recs, "mean")
     g = GoldenMean(cfg)
     for k, ((n, s, thr), p) in enumerate(zip(cases, got["t"].payloads)):
         mean, kfx = g.compute(n, s, thr)
@@ -97,18 +104,7 @@ def test_time_test_values_match_golden(floor_z):
                                    "empty": int(n == 0),
                                    **{f: getattr(c, f) for f in TEST_NAMES}})
             for k, (n, s_tot, c) in enumerate(cases)]
-    dut = MeanUnit(cfg)
-    got = {}
-
-    async def producer(ctx):
-        await stream_send(ctx, dut.i_stream, recs, Pacing(0.3, 5, 1))
-
-    async def consumer(ctx):
-        got["t"] = await stream_collect(ctx, dut.o_stream, count=len(recs),
-                                        pacing=Pacing(0.3, 5, 2))
-
-    run_simulation(dut, [producer, consumer], max_cycles=40 * len(recs) + 100,
-                   name=f"mean_test_{floor_z}")
+    got = run_paced(cfg, recs, f"mean_test_{floor_z}")
     g = GoldenMean(cfg)
     n_floor = 0
     for k, ((n, s_tot, c), p) in enumerate(zip(cases, got["t"].payloads)):

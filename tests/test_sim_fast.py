@@ -278,17 +278,11 @@ def test_synthetic_preset(preset, big_session):
     check_all(BIG, wins, coeffs, got, preset)
 
 
-def test_per_window_lengths_every_window(small):
-    # Ego-motion modes' hardware: each coefficient set carries its window's length (800 to
-    # 2000 us here) and the RTL closes each window on it; every window equal to the golden
-    # model, with the opening's 12-of-16 erosion and the support filter of the modes profile.
+def length_windows(ev, lengths, plan):
+    """The windows of ``ev`` with the lengths ``lengths`` in turn from its first event, and
+    their coefficient sets (``plan(k)`` with the window's length)."""
     from dataclasses import replace
     from evcollide.host.windows import Window
-    cfg = small.replace(window_min_us=800, morphology="open", erode_rank=12, support=1)
-    assert cfg.variable_windows
-    ev = random_stream(small, 8, seed=21, max_events=2 * small.pixels)
-    lengths = (2000, 800, 1200, 800, 800, 2000, 1600)
-    plan = CoeffPlan(cfg, 5)
     wins, coeffs, t, k = [], [], int(ev["t"][0]), 0
     while t <= int(ev["t"][-1]):
         w_k = lengths[k % len(lengths)]
@@ -296,6 +290,18 @@ def test_per_window_lengths_every_window(small):
         wins.append(Window(k, t, t + w_k, ev[sel]))
         coeffs.append(replace(plan(k), window_us=w_k))
         t, k = t + w_k, k + 1
+    return wins, coeffs
+
+
+def test_per_window_lengths_every_window(small):
+    # Ego-motion modes' hardware: each coefficient set carries its window's length (800 to
+    # 2000 us here) and the RTL closes each window on it; every window equal to the golden
+    # model, with the opening's 12-of-16 erosion and the support filter of the modes profile.
+    cfg = small.replace(window_min_us=800, morphology="open", erode_rank=12, support=1)
+    assert cfg.variable_windows
+    ev = random_stream(small, 8, seed=21, max_events=2 * small.pixels)
+    wins, coeffs = length_windows(ev, (2000, 800, 1200, 800, 800, 2000, 1600),
+                                  CoeffPlan(cfg, 5))
     got, _ = run_session(cfg, wins, coeffs)
     exp = check_all(cfg, wins, coeffs, got, "per-window lengths")
     assert len(exp) > 8 and sum(g.mask.sum() for g in exp) > 0
@@ -308,19 +314,10 @@ def test_per_window_time_tests_every_window(small):
     # windows offered back to back (closes wait for scans: stalls) and paced.
     from dataclasses import replace
     from evcollide.golden.config import TEST_NAMES
-    from evcollide.host.windows import Window
     cfg = small.replace(window_min_us=800, morphology="open", erode_rank=8, support=1,
                         per_window_rank=True, per_window_test=True, floor_z=1.0)
     ev = random_stream(small, 10, seed=31, max_events=2 * small.pixels)
-    lengths = (2000, 800, 1200, 800, 2000, 1600)
-    plan = CoeffPlan(cfg, 6)
-    wins, coeffs, t, k = [], [], int(ev["t"][0]), 0
-    while t <= int(ev["t"][-1]):
-        w_k = lengths[k % len(lengths)]
-        sel = (ev["t"] >= t) & (ev["t"] < t + w_k)
-        wins.append(Window(k, t, t + w_k, ev[sel]))
-        coeffs.append(replace(plan(k), window_us=w_k))
-        t, k = t + w_k, k + 1
+    wins, coeffs = length_windows(ev, (2000, 800, 1200, 800, 2000, 1600), CoeffPlan(cfg, 6))
     got, _ = run_session(cfg, wins, coeffs)
     exp = check_all(cfg, wins, coeffs, got, "per-window time tests")
     assert len(exp) > 10 and sum(g.mask.sum() for g in exp) > 0
