@@ -91,7 +91,14 @@ class MeanUnit(wiring.Component):
         ]
 
         def clamp(v):
-            return Mux(v < cfg.k_min, cfg.k_min, Mux(v > cfg.k_max, cfg.k_max, v))
+            # v = mean +- thr lies in [-2**Q, 2**(Q+1) - 1] (mean: Q bits unsigned, thr within
+            # +-2**Q), so the clamp to [-1, 2**Q - 1] is two bit tests, not two compares: a
+            # negative v gives -1 (v = -1 stays -1), a non-negative one with bit Q set is
+            # 2**Q or more. (Nine clamps of compares in one clock made the per-window test's
+            # MeanUnit the davis240 build's critical path, 94 MHz.)
+            assert cfg.k_min == -1 and cfg.k_max == (1 << Q) - 1
+            neg = v[-1]
+            return Mux(neg, cfg.k_min, Mux(v[Q], cfg.k_max, v))
 
         test = cfg.per_window_test
         if test:
