@@ -322,17 +322,20 @@ PROFILES: dict[str, AlgorithmParams] = {
     # 16" erosion. One mask chain for both, as in the hardware: the support filter (k = 1),
     # then the 4x4 opening (the rank erosion tolerates the sparse masks of both modes without
     # the closing, which would turn the rotating background's scattered pixels into blobs);
-    # all warped to the window start (one reference for two lengths). Since session 13 the
-    # rotating windows' time test is two-sided, with a significance floor (z = 1) and clipped
-    # to the part of the frame in view all window long (docs/evaluation.md, "The rotating
-    # windows' test in the hardware": 85.1 -> 90.6 % detection area on the acceptance seeds).
+    # all warped to the window start (one reference for two lengths).
     "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
                                morphology="open", erode_rank=8, support=1, eps=20.0,
                                warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
                                moving_window_us=20_000, moving_threshold_cap=0.15,
-                               moving_erode_rank=12, moving_two_sided=True,
-                               moving_floor_z=1.0, moving_clip_view=True),
+                               moving_erode_rank=12),
 }
+# Session 13: the default with the rotating windows' time test two-sided, with a significance
+# floor (z = 1) and clipped to the part of the frame in view all window long
+# (docs/evaluation.md, "The rotating windows' test in the hardware": 85.1 -> 90.6 % detection
+# area on the acceptance seeds). The float reference, the golden model and the RTL run it; it
+# becomes the default once its board build meets 100 MHz (docs/board.md, "Session 13").
+PROFILES["strict"] = PROFILES["default"].replace(moving_two_sided=True, moving_floor_z=1.0,
+                                                 moving_clip_view=True)
 # The name the ego-motion modes had before they became the default (session 11): the commands
 # of docs/results.md recorded with ``--profile modes`` run the same parameters.
 PROFILES["modes"] = PROFILES["default"]

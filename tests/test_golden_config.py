@@ -248,12 +248,19 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     for one in (still, rot):       # the chain is shared: only the erosion's rank switches
         assert (one.morphology, one.support, one.warp_origin_us) == ("open", 1, 0)
     assert (still.erode_rank, rot.erode_rank) == (8, 12)
-    # the rotating windows' test (session 13): two-sided, floor z = 1, clipped to the view;
-    # the still windows keep the one-sided test of every pixel with an event
-    assert (rot.two_sided, rot.floor_z, rot.clip_view) == (True, 1.0, True)
-    assert (still.two_sided, still.floor_z, still.clip_view) == (False, 0.0, False)
-    cfg = PipelineConfig.from_params(p, (240, 180))
+    # the rotating windows' test of session 13 is the `strict` profile's (two-sided, floor
+    # z = 1, clipped to the view); the still windows keep the one-sided test of every pixel
+    assert (rot.two_sided, rot.floor_z, rot.clip_view) == (False, 0.0, False)
+    strict = profile("strict")
+    s_still, s_rot = strict.for_mode(False), strict.for_mode(True)
+    assert (s_rot.two_sided, s_rot.floor_z, s_rot.clip_view) == (True, 1.0, True)
+    assert (s_still.two_sided, s_still.floor_z, s_still.clip_view) == (False, 0.0, False)
+    assert strict.replace(moving_two_sided=False, moving_floor_z=0.0,
+                          moving_clip_view=False) == p
+    cfg = PipelineConfig.from_params(strict, (240, 180))
     assert cfg.per_window_test and cfg.floor_z == 1.0
+    cfg = PipelineConfig.from_params(p, (240, 180))
+    assert not cfg.per_window_test
     assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 8)
     assert cfg.variable_windows and cfg.per_window_rank
     # the smallest shift of the exact tau bound: the 20 ms multiplier fits a MULT18X18D's
