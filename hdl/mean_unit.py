@@ -91,6 +91,10 @@ class MeanUnit(wiring.Component):
         ]
 
         def clamp(v):
+            if not cfg.per_window_test:
+                # (the netlist of a configuration without the per-window test stays as it
+                # was: its board builds' figures hold)
+                return Mux(v < cfg.k_min, cfg.k_min, Mux(v > cfg.k_max, cfg.k_max, v))
             # v = mean +- thr lies in [-2**Q, 2**(Q+1) - 1] (mean: Q bits unsigned, thr within
             # +-2**Q), so the clamp to [-1, 2**Q - 1] is two bit tests, not two compares: a
             # negative v gives -1 (v = -1 stays -1), a non-negative one with bit Q set is

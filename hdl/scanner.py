@@ -272,8 +272,8 @@ class Scanner(wiring.Component):
         d_t_ok = Signal(reset_less=True)
         d_c_ok = Signal(reset_less=True)
         d_mode = Signal(ScoreMode, reset_less=True)
-        m.d.sync += [d_valid.eq(p_valid), d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
         if test:
+            m.d.sync += [d_valid.eq(p_valid), d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
             # Each side's compare (of the product, or of the selected small-count product) is
             # registered as the plain test's is; gate and sides combine in the bit's logic.
             d_hi = Signal(reset_less=True)
@@ -284,7 +284,10 @@ class Scanner(wiring.Component):
                          d_gate.eq(p_gate)]
             m.d.comb += d_t_ok.eq(d_gate & (d_hi | d_lo))
         else:
-            m.d.sync += d_t_ok.eq((p_count != 0) & (p_tsh > p_prod))
+            # (as before the per-window test, statement for statement: the netlist of a
+            # configuration without it is the one its board builds measured)
+            m.d.sync += [d_valid.eq(p_valid), d_t_ok.eq((p_count != 0) & (p_tsh > p_prod)),
+                         d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
         bit = Mux(d_mode == ScoreMode.TIME, d_t_ok,
                   Mux(d_mode == ScoreMode.COUNT, d_c_ok,
                       Mux(d_mode == ScoreMode.TIME_AND_COUNT, d_t_ok & d_c_ok,
