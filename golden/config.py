@@ -31,7 +31,7 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
-from .params import FLOOR_COUNTS, FLOOR_Z_MAX, MORPHOLOGIES, SCORES, AlgorithmParams
+from .params import FLOOR_COUNTS, MORPHOLOGIES, SCORES, AlgorithmParams, check_floor_z
 from .types import Camera
 
 __all__ = [
@@ -392,11 +392,7 @@ class PipelineConfig:
         _set("count_min", _check_int("count_min", self.count_min, 1, self.count_max))
         if not isinstance(self.per_window_test, bool):
             raise ValueError(f"per_window_test must be a bool, not {self.per_window_test!r}")
-        z = self.floor_z
-        if isinstance(z, bool) or not isinstance(z, (int, float)) \
-                or not (math.isfinite(float(z)) and 0.0 <= float(z) <= FLOOR_Z_MAX):
-            raise ValueError(f"floor_z must be a number in [0, {FLOOR_Z_MAX}], not {z!r}")
-        _set("floor_z", float(z))
+        _set("floor_z", check_floor_z("floor_z", self.floor_z))
         if self.floor_z and not self.per_window_test:
             raise ValueError("floor_z needs per_window_test (the floor is chosen per window)")
         W, T = self.window_us, self.time_bits

@@ -607,8 +607,11 @@ class MeanUnit:
         if not cfg.thr_min <= thr_fx <= cfg.thr_max:
             raise ValueError(f"thr_fx must be in [{cfg.thr_min}, {cfg.thr_max}], not {thr_fx!r}")
         mean = (s_total << cfg.frac_bits) // n_total if n_total else 0
-        k = min(max(mean + thr_fx, cfg.k_min), cfg.k_max)
-        return mean, k
+        return mean, self._clamp(mean + thr_fx)
+
+    def _clamp(self, k: int) -> int:
+        """``k`` clamped to ``K_fx``'s range ``[-1, 2**(T+F) - 1]``."""
+        return min(max(int(k), self.config.k_min), self.config.k_max)
 
     def time_test(self, mean_fx: int, coeffs: WindowCoeffs) -> "TimeTest | None":
         """The window's per-window time test (``config.per_window_test``; None elsewhere):
@@ -621,12 +624,8 @@ class MeanUnit:
         thr = int(coeffs.thr_fx)
         table = cfg.floor_table if coeffs.floor else (thr,) * FLOOR_COUNTS
         thrs = tuple(max(thr, int(f)) for f in table) + (thr,)
-
-        def clamp(v: int) -> int:
-            return min(max(v, cfg.k_min), cfg.k_max)
-
-        return TimeTest(k_hi=tuple(clamp(int(mean_fx) + t) for t in thrs),
-                        k_lo=tuple(clamp(int(mean_fx) - t) for t in thrs)
+        return TimeTest(k_hi=tuple(self._clamp(int(mean_fx) + t) for t in thrs),
+                        k_lo=tuple(self._clamp(int(mean_fx) - t) for t in thrs)
                         if coeffs.two_sided else None,
                         clip=(int(coeffs.clip_left), int(coeffs.clip_right),
                               int(coeffs.clip_top), int(coeffs.clip_bottom)))

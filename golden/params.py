@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 __all__ = ["AlgorithmParams", "PROFILES", "profile", "SCORES", "MORPHOLOGIES", "WARPS",
-           "WARP_REFERENCES", "FLOOR_COUNTS", "FLOOR_Z_MAX", "floor_threshold"]
+           "WARP_REFERENCES", "FLOOR_COUNTS", "FLOOR_Z_MAX", "floor_threshold", "check_floor_z"]
 
 SCORES = ("time", "count", "time_and_count", "time_or_count")
 MORPHOLOGIES = ("open", "close_open", "none")
@@ -35,6 +35,15 @@ WARP_REFERENCES = ("start", "centre")
 FLOOR_COUNTS = 4
 #: Largest ``floor_z``: the floor ``z / sqrt(12)`` of a one-event pixel stays below 1 window.
 FLOOR_Z_MAX = 3.0
+
+
+def check_floor_z(name: str, z) -> float:
+    """``z`` as a float if it is a significance floor's z (a number in ``[0, FLOOR_Z_MAX]``),
+    else ValueError naming ``name`` (AlgorithmParams' and PipelineConfig's fields)."""
+    if isinstance(z, bool) or not isinstance(z, (int, float)) \
+            or not (math.isfinite(float(z)) and 0.0 <= float(z) <= FLOOR_Z_MAX):
+        raise ValueError(f"{name} must be a number in [0, {FLOOR_Z_MAX}], not {z!r}")
+    return float(z)
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,8 @@ class AlgorithmParams:
       docs/evaluation.md, "Ego-motion modes").
     - ``two_sided``: the time test also passes a pixel whose mean lies the threshold *before*
       the global mean (``(global mean - mean) / W > thr``): the band an object left during the
-      window as well as the band it entered (docs/evaluation.md, "The rotating test").
+      window as well as the band it entered (docs/evaluation.md, "The rotating windows' test in the
+      hardware").
     - ``floor_z``: 0 (off) or z: a pixel with ``c <= FLOOR_COUNTS`` events is tested against
       ``max(thr, z / sqrt(12 c))`` (:func:`floor_threshold`), z standard deviations of the
       scatter of a mean of ``c`` uniform times, so one or two events no longer carry a pixel.
@@ -195,10 +205,7 @@ class AlgorithmParams:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, not {getattr(self, name)!r}")
         for name in ("floor_z", "moving_floor_z"):
-            z = getattr(self, name)
-            if isinstance(z, bool) or not isinstance(z, (int, float)) \
-                    or not (math.isfinite(float(z)) and 0.0 <= float(z) <= FLOOR_Z_MAX):
-                raise ValueError(f"{name} must be a number in [0, {FLOOR_Z_MAX}], not {z!r}")
+            check_floor_z(name, getattr(self, name))
         if mw is None and (self.moving_two_sided or self.moving_clip_view
                            or float(self.moving_floor_z) > 0):
             raise ValueError("moving_two_sided, moving_floor_z and moving_clip_view need "

@@ -157,10 +157,10 @@ def window_coeffs(config: PipelineConfig, params: AlgorithmParams, camera: Camer
         if params.floor_z and float(params.floor_z) != config.floor_z:
             raise ValueError(f"the window's floor_z {params.floor_z} is not the "
                              f"configuration's {config.floor_z}")
-        c = replace(c, two_sided=int(bool(params.two_sided)), floor=int(bool(params.floor_z)),
-                    clip_left=clip[0], clip_right=clip[1], clip_top=clip[2],
-                    clip_bottom=clip[3])
-    return config.check_coeffs(c)
+        c = config.check_coeffs(replace(
+            c, two_sided=int(bool(params.two_sided)), floor=int(bool(params.floor_z)),
+            clip_left=clip[0], clip_right=clip[1], clip_top=clip[2], clip_bottom=clip[3]))
+    return c
 
 
 class CoeffSource:
