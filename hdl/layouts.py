@@ -230,6 +230,12 @@ class Layouts:
             "bank": unsigned(1),
             "empty": unsigned(1),
         })
+        #: The window record as the MaskOutput reads it (from the Scanner, through the status
+        #: FIFO): without the per-window time test's fields, which the Scanner has used. (On a
+        #: configuration without that test, ``window_info`` itself.)
+        self.status_info = data.StructLayout({
+            n: f.shape for n, f in self.window_info
+            if n not in test and n not in scan_test})
         self.pixel = data.StructLayout({
             "col": unsigned(self.pix_col_bits),
             "row": unsigned(self.pix_row_bits),

@@ -50,7 +50,7 @@ class _OutState(enum.Enum, shape=2):
 class MaskOutput(wiring.Component):
     """Window framing and status (see the module docstring).
 
-    Members: ``i_info`` (``Layouts.window_info``), ``i_stream`` (``stream.Signature(1)``),
+    Members: ``i_info`` (``Layouts.status_info``), ``i_stream`` (``stream.Signature(1)``),
     ``o_stream`` (``Layouts.mask_word``).
     """
 
@@ -62,7 +62,7 @@ class MaskOutput(wiring.Component):
         self._lay = layouts(config, t_bits)
         lay = self._lay
         super().__init__({
-            "i_info": In(stream.Signature(lay.window_info)),
+            "i_info": In(stream.Signature(lay.status_info)),
             "i_stream": In(stream.Signature(1)),
             "o_stream": Out(stream.Signature(lay.mask_word)),
         })

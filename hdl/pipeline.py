@@ -49,7 +49,7 @@ is counted in window k's ``STALLS`` word. An empty window keeps its bank and cos
 
 from __future__ import annotations
 
-from amaranth.hdl import Module, Mux, Signal
+from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -124,6 +124,14 @@ class EventPipeline(wiring.Component):
     def overflow(self) -> str:
         return self._overflow
 
+    def _status(self, info):
+        """The status FIFO's record of a window record ``info``: the fields the MaskOutput
+        reads (``Layouts.status_info``; the whole record without the per-window time test)."""
+        lay = self._lay
+        if lay.status_info == lay.window_info:
+            return info
+        return Cat(*(info[n] for n, _ in lay.status_info))
+
     def elaborate(self, platform):
         m = Module()
         cfg, tb = self._config, self._t_bits
@@ -135,7 +143,7 @@ class EventPipeline(wiring.Component):
                                              bank_primitive=self._primitive)
         m.submodules.mean = mean = MeanUnit(cfg, tb)
         m.submodules.scanner = scanner = Scanner(cfg, tb, mult_primitive=self._mult)
-        m.submodules.status_fifo = status_fifo = StreamFIFO(self._lay.window_info, 4)
+        m.submodules.status_fifo = status_fifo = StreamFIFO(self._lay.status_info, 4)
         m.submodules.morph = morph = MorphologyChain(cfg)
         m.submodules.out = out = MaskOutput(cfg, tb)
 
@@ -191,13 +199,17 @@ class EventPipeline(wiring.Component):
             so, si, ri = scanner.o_info, status_fifo.i_stream, rank_fifo.i_stream
             scanned = ~so.payload.empty
             m.d.comb += [
-                si.payload.eq(so.payload),
+                si.payload.eq(self._status(so.payload)),
                 si.valid.eq(so.valid & (ri.ready | ~scanned)),
                 ri.payload.eq(so.payload.erode_rank),
                 ri.valid.eq(so.valid & scanned & si.ready),
                 so.ready.eq(si.ready & (ri.ready | ~scanned)),
             ]
             wiring.connect(m, rank_fifo.o_stream, morph.i_rank)
+        elif cfg.per_window_test:
+            so, si = scanner.o_info, status_fifo.i_stream
+            m.d.comb += [si.payload.eq(self._status(so.payload)), si.valid.eq(so.valid),
+                         so.ready.eq(si.ready)]
         else:
             wiring.connect(m, scanner.o_info, status_fifo.i_stream)
         wiring.connect(m, status_fifo.o_stream, out.i_info)

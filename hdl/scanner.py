@@ -22,6 +22,15 @@ the high and low compares (each of the product or of the selected small value, b
 FLOOR_COUNTS``) are registered, and the bit combines them with the clip and the count test.
 Same stages, latency and credits as without it.
 
+Window slots (per-window time test only): a window's values (``K``, ``K_lo``, the small-count
+products, the mode and ``count_min``, about 200 bits) are not carried through the read line.
+They sit in two slots, one per window parity; each scan start toggles the tag and writes the
+new tag's slot, each read carries the tag (one bit, with its clip bit), and the arriving read
+takes its window's values from its slot into the cell's register. A slot is next written by
+the window two on, which starts after the window in between has issued all its reads; with
+``pixels >= BANK_LATENCY`` that is after the last read of the first has arrived. A smaller
+frame's start waits while a read of the other tag is still in the line.
+
 ``score`` and ``count_min`` are sampled when a window's scan starts, so changing them between
 windows is safe; the PipelineConfig values are the intended ones (the golden model uses them).
 
@@ -106,12 +115,17 @@ class Scanner(wiring.Component):
 
         test = cfg.per_window_test
         if test:
-            # The window's time test (loaded with K at the scan's start) and the position of
-            # the next read: column and row step with ``addr`` (and wrap with it).
+            # The window's values in two slots, one per window parity: a scan's start writes
+            # the slot of its tag, each read carries the tag, and the arriving read takes its
+            # window's values from its slot (see "Window slots" in the module docstring).
+            # The position of the next read: column and row step with ``addr`` (and wrap).
             cw, ch = cfg.clip_bits
-            k_lo = Signal(signed(lay.k_bits))
-            small_hi = Signal(lay.small_prod)
-            small_lo = Signal(lay.small_prod)
+            win = data.StructLayout({"k_fx": signed(lay.k_bits), "mode": ScoreMode,
+                                     "cmin": unsigned(lay.count_bits),
+                                     "k_lo": signed(lay.k_bits), "small_hi": lay.small_prod,
+                                     "small_lo": lay.small_prod})
+            slots = [Signal(win, name=f"win{n}", reset_less=True) for n in range(2)]
+            wtag = Signal()     # the tag of the window being issued
             col_lo, col_end = Signal(cw), Signal(cw)
             row_lo, row_end = Signal(ch), Signal(ch)
             col = Signal(range(cfg.acc_width))
@@ -166,26 +180,41 @@ class Scanner(wiring.Component):
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
         # (issue & last, written from the flip-flops: one LUT)
         free = ~scanning | (room & last)
+        if test and P < BANK_LATENCY:
+            # A frame smaller than the read line: a read of the window two back may still be
+            # in the line when the next window would write its slot; the start waits for it.
+            # (From BANK_LATENCY pixels on, the window in between outlasts the line.)
+            held = Signal()     # (driven below, from the read line)
+            free = free & ~held
         m.d.comb += [
             oi.valid.eq(free & ii.valid),
             oi.payload.eq(ii.payload),
             ii.ready.eq(free & oi.ready),
         ]
         with m.If(ii.valid & ii.ready & ~ii.payload.empty):
-            m.d.sync += [
-                scanning.eq(1),
-                bank.eq(ii.payload.bank),
-                k_fx.eq(ii.payload.k_fx),
-                mode.eq(self.score),
-                cmin.eq(self.count_min),
-            ]
-            if test:
+            if not test:
+                m.d.sync += [
+                    scanning.eq(1),
+                    bank.eq(ii.payload.bank),
+                    k_fx.eq(ii.payload.k_fx),
+                    mode.eq(self.score),
+                    cmin.eq(self.count_min),
+                ]
+            else:
                 ip = ii.payload
                 m.d.sync += [
-                    k_lo.eq(ip.k_lo_fx), small_hi.eq(ip.small_hi), small_lo.eq(ip.small_lo),
+                    scanning.eq(1),
+                    bank.eq(ip.bank),
+                    wtag.eq(~wtag),
                     col_lo.eq(ip.clip_left), col_end.eq(cfg.acc_width - ip.clip_right),
                     row_lo.eq(ip.clip_top), row_end.eq(cfg.acc_height - ip.clip_bottom),
                 ]
+                values = {"k_fx": ip.k_fx, "mode": self.score, "cmin": self.count_min,
+                          "k_lo": ip.k_lo_fx, "small_hi": ip.small_hi,
+                          "small_lo": ip.small_lo}
+                for n, slot in enumerate(slots):
+                    with m.If(wtag != n):       # the slot of the new tag, ~wtag
+                        m.d.sync += [slot[f].eq(v) for f, v in values.items()]
         out_xfer = self.o_stream.valid & self.o_stream.ready
         reserved_next = reserved + issue.as_unsigned() - out_xfer.as_unsigned()
         m.d.sync += [reserved.eq(reserved_next), room.eq(reserved_next < depth)]
@@ -194,21 +223,31 @@ class Scanner(wiring.Component):
         # The window's K, mode and count_min travel with each read (the next window's scan may
         # start while the last reads of this one are in flight).
         # (The time test's values and the read's clip bit, too.)
-        tag = data.StructLayout({"valid": 1, "k_fx": signed(lay.k_bits), "mode": ScoreMode,
-                                 "cmin": unsigned(lay.count_bits),
-                                 **({"k_lo": signed(lay.k_bits), "small_hi": lay.small_prod,
-                                     "small_lo": lay.small_prod, "inside": 1} if test else {})})
+        # (With the per-window time test, the window's tag and the read's clip bit travel
+        # instead, and the arriving read takes the values from its window's slot.)
+        if not test:
+            tag = data.StructLayout({"valid": 1, "k_fx": signed(lay.k_bits), "mode": ScoreMode,
+                                     "cmin": unsigned(lay.count_bits)})
+        else:
+            tag = data.StructLayout({"valid": 1, "wtag": 1, "inside": 1})
         line = [Signal(tag, name=f"rd{n}") for n in range(BANK_LATENCY)]
-        m.d.sync += [line[0].valid.eq(issue), line[0].k_fx.eq(k_fx), line[0].mode.eq(mode),
-                     line[0].cmin.eq(cmin)]
-        if test:
-            m.d.sync += [line[0].k_lo.eq(k_lo), line[0].small_hi.eq(small_hi),
-                         line[0].small_lo.eq(small_lo),
+        if not test:
+            m.d.sync += [line[0].valid.eq(issue), line[0].k_fx.eq(k_fx), line[0].mode.eq(mode),
+                         line[0].cmin.eq(cmin)]
+        else:
+            m.d.sync += [line[0].valid.eq(issue), line[0].wtag.eq(wtag),
                          line[0].inside.eq((col >= col_lo) & (col < col_end)
                                            & (row >= row_lo) & (row < row_end))]
+            if P < BANK_LATENCY:
+                m.d.comb += held.eq(Cat(*(r.valid & (r.wtag != wtag)
+                                          for r in line[:-1])).any())
         for a, b in zip(line, line[1:]):
             m.d.sync += b.eq(a)
         arrive = line[-1]
+        if test:
+            # the arriving read's window values (its slot holds them until the window two on
+            # starts, which is after this read has arrived)
+            arrive_win = win(Mux(arrive.wtag, slots[1].as_value(), slots[0].as_value()))
         cell = self.scan.data
         # The cell is registered as it arrives (the bank's data comes through the
         # Accumulator's bank select, from EBRs across the die), then count * K is one
@@ -219,15 +258,18 @@ class Scanner(wiring.Component):
              "k_fx": Signal(signed(lay.k_bits), reset_less=True),
              "mode": Signal(ScoreMode, reset_less=True),
              "cmin": Signal(lay.count_bits, reset_less=True)}
-        m.d.sync += [q["valid"].eq(arrive.valid), q["count"].eq(cell.count),
-                     q["tsum"].eq(cell.tsum), q["k_fx"].eq(arrive.k_fx),
-                     q["mode"].eq(arrive.mode), q["cmin"].eq(arrive.cmin)]
-        if test:
+        if not test:
+            m.d.sync += [q["valid"].eq(arrive.valid), q["count"].eq(cell.count),
+                         q["tsum"].eq(cell.tsum), q["k_fx"].eq(arrive.k_fx),
+                         q["mode"].eq(arrive.mode), q["cmin"].eq(arrive.cmin)]
+        else:
             q.update({"k_lo": Signal(signed(lay.k_bits), reset_less=True),
                       "small_hi": Signal(lay.small_prod, reset_less=True),
                       "small_lo": Signal(lay.small_prod, reset_less=True),
                       "inside": Signal(reset_less=True)})
-            m.d.sync += [q[n].eq(arrive[n]) for n in ("k_lo", "small_hi", "small_lo", "inside")]
+            m.d.sync += [q["valid"].eq(arrive.valid), q["count"].eq(cell.count),
+                         q["tsum"].eq(cell.tsum), q["inside"].eq(arrive.inside)]
+            m.d.sync += [q[n].eq(arrive_win[n]) for n in win.members]
         p_valid = Signal()
         p_count = Signal(lay.count_bits, reset_less=True)
         p_tsh = Signal(lay.tsum_bits + F, reset_less=True)

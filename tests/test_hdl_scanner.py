@@ -29,9 +29,10 @@ def make_window(rng, k_fx, ties=True):
     return count.astype(np.int64), tsum.astype(np.int64)
 
 
-def run_scanner(windows, mode, count_min, snk=None, cfg=CFG, extra=None):
+def run_scanner(windows, mode, count_min, snk=None, cfg=CFG, extra=None,
+                src=Pacing(0.3, 10, 1)):
     """``windows``: list of (k_fx, count, tsum, empty); ``extra``: per window, more record
-    fields (the time test's). A Python model of the bank answers the scan port with
+    fields (the time test's); ``src``: the records' pacing. A Python model of the bank answers the scan port with
     BANK_LATENCY clocks of delay and clears behind the read."""
     CFG = cfg
     dut = Scanner(CFG)
@@ -44,7 +45,7 @@ def run_scanner(windows, mode, count_min, snk=None, cfg=CFG, extra=None):
                                            **(extra[n] if extra else {})}))
 
     async def producer(ctx):
-        await stream_send(ctx, dut.i_info, recs, Pacing(0.3, 10, 1))
+        await stream_send(ctx, dut.i_info, recs, src)
 
     got = {"info": []}
     n_bits = sum(CFG.pixels for w in windows if not w[3])
@@ -241,6 +242,37 @@ def test_per_window_time_test_full_rate_and_backpressure():
     got2, _, _ = run_scanner(windows, ScoreMode.TIME, 1, snk=Pacing(0.05, 40, 5), cfg=cfg,
                              extra=extra)
     assert got2["bits"].payloads == got["bits"].payloads
+
+
+@pytest.mark.parametrize("shape", [(2, 1), (3, 1), (2, 2), (5, 1)])
+def test_per_window_time_test_tiny_frames_back_to_back(shape):
+    # Frames of fewer pixels than the read line: the windows' values sit in two slots by
+    # window parity, so a scan start waits while a read of the window two back is in flight.
+    # Records come back to back at full rate, each window with other values.
+    w, h = shape
+    cfg = TEST_CFG.replace(width=w, height=h)
+    rng = np.random.default_rng(w * 10 + h)
+    windows, extra, tests = [], [], []
+    for n in range(16):
+        mean = int(rng.integers(0, ((1 << cfg.time_bits) - 1) << cfg.frac_bits))
+        c = WindowCoeffs(thr_fx=int(rng.integers(0, cfg.thr_max // 4)), two_sided=n % 2,
+                         floor=(n // 2) % 2, clip_left=int(n % 3 == 2))
+        cfg.check_coeffs(c)
+        rec, tt = scan_record(cfg, mean, c)
+        # (two empty windows: the test's banks alternate with the window's index)
+        windows.append((rec.pop("k_fx"), *time_test_window(cfg, rng, mean, c), n in (7, 8)))
+        extra.append(rec)
+        tests.append(tt)
+    got, done, cleared = run_scanner(windows, ScoreMode.TIME, 1, cfg=cfg, extra=extra,
+                                     src=None)
+    g = GoldenScanner(cfg)
+    exp = np.concatenate([g.score(c.reshape(h, w), t.reshape(h, w), k, test=tt).ravel()
+                          for (k, c, t, empty), tt in zip(windows, tests) if not empty])
+    out = np.array(got["bits"].payloads, dtype=bool)
+    assert out.size == exp.size and exp.any() and not exp.all()
+    bad = np.flatnonzero(out != exp)
+    assert bad.size == 0, f"{shape}: bit {bad[0]} ({bad.size} differ)"
+    assert len(done) == 14 and all(cleared)
 
 
 def test_latency_unchanged_by_the_time_test():
