@@ -24,12 +24,13 @@ Same stages, latency and credits as without it.
 
 Window slots (per-window time test only): a window's values (``K``, ``K_lo``, the small-count
 products, the mode and ``count_min``, about 200 bits) are not carried through the read line.
-They sit in two slots, one per window parity; each scan start toggles the tag and writes the
-new tag's slot, each read carries the tag (one bit, with its clip bit), and the arriving read
-takes its window's values from its slot into the cell's register. A slot is next written by
-the window two on, which starts after the window in between has issued all its reads; with
-``pixels >= BANK_LATENCY`` that is after the last read of the first has arrived. A smaller
-frame's start waits while a read of the other tag is still in the line.
+They sit in two slots, one per window parity; each scan start toggles the tag, each read
+carries the tag (one bit, with its clip bit), and the arriving read takes its window's values
+from its slot into the cell's register. The slot of the next tag loads the record on offer on
+every clock once no read of its previous window is left in the line before the arrival stage
+(``drained``), so it holds the record taken at the next start. With ``pixels >=
+BANK_LATENCY`` every start finds the line drained (the window in between issues that many
+reads); a smaller frame's start waits for it.
 
 ``score`` and ``count_min`` are sampled when a window's scan starts, so changing them between
 windows is safe; the PipelineConfig values are the intended ones (the golden model uses them).
@@ -180,12 +181,13 @@ class Scanner(wiring.Component):
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
         # (issue & last, written from the flip-flops: one LUT)
         free = ~scanning | (room & last)
-        if test and P < BANK_LATENCY:
-            # A frame smaller than the read line: a read of the window two back may still be
-            # in the line when the next window would write its slot; the start waits for it.
-            # (From BANK_LATENCY pixels on, the window in between outlasts the line.)
-            held = Signal()     # (driven below, from the read line)
-            free = free & ~held
+        if test:
+            # ``drained``: no read of the other tag is left in the line but at its end (driven
+            # below). A frame smaller than the read line could start a window before that; its
+            # start waits. (From BANK_LATENCY pixels on, the window in between outlasts it.)
+            drained = Signal()
+            if P < BANK_LATENCY:
+                free = free & drained
         m.d.comb += [
             oi.valid.eq(free & ii.valid),
             oi.payload.eq(ii.payload),
@@ -209,12 +211,6 @@ class Scanner(wiring.Component):
                     col_lo.eq(ip.clip_left), col_end.eq(cfg.acc_width - ip.clip_right),
                     row_lo.eq(ip.clip_top), row_end.eq(cfg.acc_height - ip.clip_bottom),
                 ]
-                values = {"k_fx": ip.k_fx, "mode": self.score, "cmin": self.count_min,
-                          "k_lo": ip.k_lo_fx, "small_hi": ip.small_hi,
-                          "small_lo": ip.small_lo}
-                for n, slot in enumerate(slots):
-                    with m.If(wtag != n):       # the slot of the new tag, ~wtag
-                        m.d.sync += [slot[f].eq(v) for f, v in values.items()]
         out_xfer = self.o_stream.valid & self.o_stream.ready
         reserved_next = reserved + issue.as_unsigned() - out_xfer.as_unsigned()
         m.d.sync += [reserved.eq(reserved_next), room.eq(reserved_next < depth)]
@@ -238,9 +234,18 @@ class Scanner(wiring.Component):
             m.d.sync += [line[0].valid.eq(issue), line[0].wtag.eq(wtag),
                          line[0].inside.eq((col >= col_lo) & (col < col_end)
                                            & (row >= row_lo) & (row < row_end))]
-            if P < BANK_LATENCY:
-                m.d.comb += held.eq(Cat(*(r.valid & (r.wtag != wtag)
+            m.d.comb += drained.eq(~Cat(*(r.valid & (r.wtag != wtag)
                                           for r in line[:-1])).any())
+            # The free slot (of the next tag) loads the record on offer every clock once the
+            # reads of its last window have drained, so at a start it holds the new window's
+            # values; the start's logic drives no enable of these ~200 flip-flops (a davis240
+            # build's critical path ran from ``scanning`` through the start into them).
+            ip = ii.payload
+            values = {"k_fx": ip.k_fx, "mode": self.score, "cmin": self.count_min,
+                      "k_lo": ip.k_lo_fx, "small_hi": ip.small_hi, "small_lo": ip.small_lo}
+            for n, slot in enumerate(slots):
+                with m.If((wtag != n) & drained):
+                    m.d.sync += [slot[f].eq(v) for f, v in values.items()]
         for a, b in zip(line, line[1:]):
             m.d.sync += b.eq(a)
         arrive = line[-1]
