@@ -23,10 +23,10 @@ FLOOR_COUNTS``) are registered, and the bit combines them with the clip and the 
 Same stages, latency and credits as without it.
 
 Window slots (per-window time test only): a window's values (``K``, ``K_lo``, the small-count
-products, the mode and ``count_min``, about 200 bits) are not carried through the read line.
-They sit in two slots, one per window parity; each scan start toggles the tag, each read
-carries the tag (one bit, with its clip bit), and the arriving read takes its window's values
-from its slot into the cell's register. The slot of the next tag loads the record on offer on
+products, the mode and ``count_min``: 184 bits on davis240) do not travel the read line. They
+sit in two slots, one per window parity; each scan start toggles the tag, each read carries
+the tag (one bit, with its clip bit), and the arriving read takes its window's values from
+its slot into the cell's register. The slot of the next tag loads the record on offer on
 every clock once no read of its previous window is left in the line before the arrival stage
 (``drained``), so it holds the record taken at the next start. With ``pixels >=
 BANK_LATENCY`` every start finds the line drained (the window in between issues that many
@@ -238,8 +238,8 @@ class Scanner(wiring.Component):
                                           for r in line[:-1])).any())
             # The free slot (of the next tag) loads the record on offer every clock once the
             # reads of its last window have drained, so at a start it holds the new window's
-            # values; the start's logic drives no enable of these ~200 flip-flops (a davis240
-            # build's critical path ran from ``scanning`` through the start into them).
+            # values; the start's logic enables none of these flip-flops (184 on davis240; a
+            # davis240 build's critical path ran from ``scanning`` through the start into them).
             ip = ii.payload
             values = {"k_fx": ip.k_fx, "mode": self.score, "cmin": self.count_min,
                       "k_lo": ip.k_lo_fx, "small_hi": ip.small_hi, "small_lo": ip.small_lo}
