@@ -242,14 +242,15 @@ class WarpUnit(wiring.Component):
         def eff(v):
             return _operand_width(v.shape().width, v.shape().signed)
 
-        def mul_stage(st, prods, drop=(), split=True):
+        def mul_stage(st, prods, drop=(), split=True, extra=None):
             """One register stage of products ``{name: (a, b, shape)}``. Where ``split`` and an
             operand is wider than a DSP's 18 bits, the wider operand ``w`` is cut at bit 17
             and the two partial products ``o * w[:17]`` and ``o * w[17:]`` are registered,
             then added (``(hi << 17) + lo``, exact) in one more stage; where ``o`` is wider
             too, it is cut as well and the four partial products are merged in that stage
             (two adders). Every stage holds either DSPs or adders, never a DSP followed by
-            the wide carry chain that joins a product Yosys splits itself."""
+            the wide carry chain that joins a product Yosys splits itself. ``extra``: more
+            updates ``{name: (expr, shape)}`` of the products' stage (fabric, beside them)."""
             parts, merges, merges4 = {}, {}, {}
 
             def cut(v):
@@ -273,7 +274,7 @@ class WarpUnit(wiring.Component):
                 parts[f"{name}_lo"] = (o, w_lo, signed(len(o) + _CUT + 2))
                 parts[f"{name}_hi"] = (o, w_hi, signed(len(o) + len(w) - _CUT + 2))
                 merges[name] = shape
-            fabric, dsp = {}, {}
+            fabric, dsp = dict(extra or {}), {}
             for name, (a, b, shape) in parts.items():
                 if self._mult == "mult18x18d" and eff(a) <= _DSP and eff(b) <= _DSP:
                     dsp[name] = registered_product(m, f"s{n_stage[0] + 1}_{name}", a, b, shape,
@@ -447,30 +448,55 @@ class WarpUnit(wiring.Component):
                 i_k, mult, sh = single
                 tdt = st["dt"] if mult == 1 else st[f"dt{mult}"]
                 kx, ky = st[f"vx{i_k + 1}"] << sh, st[f"vy{i_k + 1}"] << sh
+            # The clamp is built only where the golden bounds say it can act (for the default
+            # formats they prove it inactive: the same integers either way), and only then
+            # does it get a stage of its own. Its compares do not follow the subtraction:
+            # u = P0 - r > L is r < P0 - L, and u < -L is r > P0 + L, so the products' stage
+            # also registers P0 -+ L, the subtraction's stage compares r with them beside
+            # the subtraction, and the next stage's select has registered conditions (a
+            # davis240 build's critical path ran from u through both compares into the set /
+            # reset of the next products' input registers).
+            acts = {a: plan[f"clamp{j}"] and bounds_nc[f"{a.upper()}{j}"][1] > lim
+                    for a, lim in (("x", lx), ("y", ly))}
+            lims = {"x": lx, "y": ly}
+            bounds_p0 = {}
+            for a in "xy":
+                if acts[a]:
+                    p0 = st[f"{a.upper()}0"]
+                    sh = signed(len(p0) + (not p0.shape().signed) + lims[a].bit_length() + 1)
+                    bounds_p0[f"{a}0_lo"] = (p0 - lims[a], sh)     # P0 - L
+                    bounds_p0[f"{a}0_hi"] = (p0 + lims[a], sh)     # P0 + L
             st = mul_stage(st, {
                 "mx": (tdt, kx, bits(f"mx{j}")),
                 "my": (tdt, ky, bits(f"my{j}")),
-            }, drop=("kx", "ky"), split=plan[f"p{j}"])
-            ux = st["X0"] - ((st["mx"] + h) >> s)
-            uy = st["Y0"] - ((st["my"] + h) >> s)
+            }, drop=("kx", "ky"), split=plan[f"p{j}"], extra=bounds_p0)
+            rx = (st["mx"] + h) >> s
+            ry = (st["my"] + h) >> s
+            ux = st["X0"] - rx
+            uy = st["Y0"] - ry
+            flags = ()
             if plan[f"clamp{j}"]:
+                cmp = {}
+                for a, r in (("x", rx), ("y", ry)):
+                    if acts[a]:
+                        cmp[f"u{a}_hi"] = (r < st[f"{a}0_lo"], 1)     # u > L
+                        cmp[f"u{a}_lo"] = (r > st[f"{a}0_hi"], 1)     # u < -L
+                flags = tuple(cmp)
                 st = stage(st, {
                     "ux": (ux, bits(f"X{j}", 0, bounds_nc)),
                     "uy": (uy, bits(f"Y{j}", 0, bounds_nc)),
-                }, drop=("mx", "my"))
+                    **cmp,
+                }, drop=("mx", "my") + tuple(bounds_p0))
                 ux, uy = st["ux"], st["uy"]
-                # The clamp is built only where the golden bounds say it can act (for the
-                # default formats they prove it inactive: the same integers either way), and
-                # only then does it get a stage of its own.
-                if bounds_nc[f"X{j}"][1] > lx:
-                    ux = Mux(ux > lx, lx, Mux(ux < -lx, -lx, ux))
-                if bounds_nc[f"Y{j}"][1] > ly:
-                    uy = Mux(uy > ly, ly, Mux(uy < -ly, -ly, uy))
+                if acts["x"]:
+                    ux = Mux(st["ux_hi"], lx, Mux(st["ux_lo"], -lx, ux))
+                if acts["y"]:
+                    uy = Mux(st["uy_hi"], ly, Mux(st["uy_lo"], -ly, uy))
             st = stage(st, {
                 "PX": (ux, bits(f"X{j}")),
                 "PY": (uy, bits(f"Y{j}")),
                 **coef_fields(st),
-            }, drop=("ux", "uy", "mx", "my"))
+            }, drop=("ux", "uy", "mx", "my") + flags + tuple(bounds_p0))
             st = velocity(st, j)
 
         # ---- output: x' = rshift_round((x << Fv) - dt * sum f_i k_i, Fv) ------------------
