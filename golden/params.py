@@ -321,31 +321,33 @@ PROFILES: dict[str, AlgorithmParams] = {
     "rotating_open": AlgorithmParams(window_us=20_000, threshold=-1.0, adaptive_a=50.0,
                                      threshold_cap=0.15, score="time", morphology="open",
                                      eps=20.0, warp_reference="start"),
-    # The default since session 11 (`modes` in session 10; docs/evaluation.md, "Ego-motion
-    # modes in the hardware"): each window still or rotating, chosen by the host from the
-    # IMU's rate over the 10 ms before it (0.04 rad/s = 2.3 deg/s). Still: 50 ms with the
-    # `still` profile's schedule (b = -1: every pixel with an event) and an "8 of 16"
+    # The ego-motion modes (session 10; the default of sessions 11-13; docs/evaluation.md,
+    # "Ego-motion modes in the hardware"): each window still or rotating, chosen by the host
+    # from the IMU's rate over the 10 ms before it (0.04 rad/s = 2.3 deg/s). Still: 50 ms with
+    # the `still` profile's schedule (b = -1: every pixel with an event) and an "8 of 16"
     # erosion; rotating: 20 ms with the time test at min(-1 + 50|omega|, 0.15) and a "12 of
     # 16" erosion. One mask chain for both, as in the hardware: the support filter (k = 1),
     # then the 4x4 opening (the rank erosion tolerates the sparse masks of both modes without
     # the closing, which would turn the rotating background's scattered pixels into blobs);
-    # all warped to the window start (one reference for two lengths).
-    "default": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
-                               morphology="open", erode_rank=8, support=1, eps=20.0,
-                               warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
-                               moving_window_us=20_000, moving_threshold_cap=0.15,
-                               moving_erode_rank=12),
+    # all warped to the window start (one reference for two lengths). The rotating windows'
+    # time test is one-sided here: the commands of docs/results.md recorded with
+    # ``--profile modes`` (or as the default before session 14) run these parameters.
+    "modes": AlgorithmParams(window_us=50_000, threshold=-1.0, adaptive_a=50.0, score="time",
+                             morphology="open", erode_rank=8, support=1, eps=20.0,
+                             warp_reference="start", flicker_lock=0.8, flicker_filter_us=500,
+                             moving_window_us=20_000, moving_threshold_cap=0.15,
+                             moving_erode_rank=12),
 }
-# Session 13: the default with the rotating windows' time test two-sided, with a significance
-# floor (z = 1) and clipped to the part of the frame in view all window long
-# (docs/evaluation.md, "The rotating windows' test in the hardware": 85.1 -> 90.6 % detection
-# area on the acceptance seeds). The float reference, the golden model and the RTL run it; it
-# becomes the default once its board build meets 100 MHz (docs/board.md, "Session 13").
-PROFILES["strict"] = PROFILES["default"].replace(moving_two_sided=True, moving_floor_z=1.0,
-                                                 moving_clip_view=True)
-# The name the ego-motion modes had before they became the default (session 11): the commands
-# of docs/results.md recorded with ``--profile modes`` run the same parameters.
-PROFILES["modes"] = PROFILES["default"]
+# The default since session 14 (`strict` in session 13): the ego-motion modes with the
+# rotating windows' time test two-sided, with a significance floor (z = 1) and clipped to the
+# part of the frame in view all window long (docs/evaluation.md, "The rotating windows' test
+# in the hardware": 85.1 -> 90.6 % detection area on the acceptance seeds). The float
+# reference, the golden model and the RTL run it; its davis240 board build meets 100 MHz
+# since the Scanner's window slots (docs/board.md, "Session 14").
+PROFILES["default"] = PROFILES["modes"].replace(moving_two_sided=True, moving_floor_z=1.0,
+                                                moving_clip_view=True)
+# Its name in session 13: the commands recorded with ``--profile strict`` run the default.
+PROFILES["strict"] = PROFILES["default"]
 
 
 def profile(name: str, **overrides) -> AlgorithmParams:

@@ -93,15 +93,15 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g.add_argument("--moving-two-sided", action=argparse.BooleanOptionalAction, default=None,
                    help="a profile with ego-motion modes: the rotating windows' time test also "
                         "passes pixels whose mean is the threshold before the global mean "
-                        "(the strict profile: on)")
+                        "(the default: on; modes: off)")
     g.add_argument("--moving-floor-z", type=float, default=None, metavar="Z",
                    help="a profile with ego-motion modes: a rotating window's pixel of c <= 4 "
-                        "events must pass max(threshold, Z / sqrt(12 c)) (0: off; the strict "
-                        "profile's 1)")
+                        "events must pass max(threshold, Z / sqrt(12 c)) (0: off; the "
+                        "default's 1)")
     g.add_argument("--moving-clip-view", action=argparse.BooleanOptionalAction, default=None,
                    help="a profile with ego-motion modes: the rotating windows' time test only "
-                        "where the scene is in view at the window's start and end (the strict "
-                        "profile: on)")
+                        "where the scene is in view at the window's start and end (the "
+                        "default: on; modes: off)")
     g.add_argument("--threshold-ms", type=float, default=None,
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,

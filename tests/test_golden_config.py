@@ -238,7 +238,7 @@ def test_per_window_lengths_scale_tau_and_split_the_stream():
 def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration():
     from evcollide.golden.params import PROFILES, profile
     p = profile("default")
-    assert PROFILES["modes"] is PROFILES["default"]     # its name in session 10
+    assert PROFILES["strict"] is PROFILES["default"]    # its name in session 13
     assert p.has_modes and p.window_lengths == (20_000, 50_000)
     still, rot = p.for_mode(False), p.for_mode(True)
     assert not still.has_modes and not rot.has_modes
@@ -248,19 +248,18 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     for one in (still, rot):       # the chain is shared: only the erosion's rank switches
         assert (one.morphology, one.support, one.warp_origin_us) == ("open", 1, 0)
     assert (still.erode_rank, rot.erode_rank) == (8, 12)
-    # the rotating windows' test of session 13 is the `strict` profile's (two-sided, floor
-    # z = 1, clipped to the view); the still windows keep the one-sided test of every pixel
-    assert (rot.two_sided, rot.floor_z, rot.clip_view) == (False, 0.0, False)
-    strict = profile("strict")
-    s_still, s_rot = strict.for_mode(False), strict.for_mode(True)
-    assert (s_rot.two_sided, s_rot.floor_z, s_rot.clip_view) == (True, 1.0, True)
-    assert (s_still.two_sided, s_still.floor_z, s_still.clip_view) == (False, 0.0, False)
-    assert strict.replace(moving_two_sided=False, moving_floor_z=0.0,
-                          moving_clip_view=False) == p
-    cfg = PipelineConfig.from_params(strict, (240, 180))
-    assert cfg.per_window_test and cfg.floor_z == 1.0
+    # the rotating windows' test (session 13, the default since session 14): two-sided,
+    # floor z = 1, clipped to the view; the still windows keep the one-sided test of every
+    # pixel; `modes` (the default of sessions 11-13) has the one-sided rotating test
+    assert (rot.two_sided, rot.floor_z, rot.clip_view) == (True, 1.0, True)
+    assert (still.two_sided, still.floor_z, still.clip_view) == (False, 0.0, False)
+    modes = profile("modes")
+    m_rot = modes.for_mode(True)
+    assert (m_rot.two_sided, m_rot.floor_z, m_rot.clip_view) == (False, 0.0, False)
+    assert p.replace(moving_two_sided=False, moving_floor_z=0.0, moving_clip_view=False) == modes
+    assert not PipelineConfig.from_params(modes, (240, 180)).per_window_test
     cfg = PipelineConfig.from_params(p, (240, 180))
-    assert not cfg.per_window_test
+    assert cfg.per_window_test and cfg.floor_z == 1.0
     assert (cfg.window_min_us, cfg.window_us, cfg.erode_rank) == (20_000, 50_000, 8)
     assert cfg.variable_windows and cfg.per_window_rank
     # the smallest shift of the exact tau bound: the 20 ms multiplier fits a MULT18X18D's
