@@ -116,9 +116,9 @@ class Scanner(wiring.Component):
 
         test = cfg.per_window_test
         if test:
-            # The window's values in two slots, one per window parity: a scan's start writes
-            # the slot of its tag, each read carries the tag, and the arriving read takes its
-            # window's values from its slot (see "Window slots" in the module docstring).
+            # The window's values in two slots, one per window parity: the free slot loads the
+            # record on offer, each read carries its window's tag, and the arriving read takes
+            # its window's values from its slot (see "Window slots" in the module docstring).
             # The position of the next read: column and row step with ``addr`` (and wrap).
             cw, ch = cfg.clip_bits
             win = data.StructLayout({"k_fx": signed(lay.k_bits), "mode": ScoreMode,
@@ -217,10 +217,9 @@ class Scanner(wiring.Component):
 
         # ---- returning data: product, decision ----------------------------------------------
         # The window's K, mode and count_min travel with each read (the next window's scan may
-        # start while the last reads of this one are in flight).
-        # (The time test's values and the read's clip bit, too.)
-        # (With the per-window time test, the window's tag and the read's clip bit travel
-        # instead, and the arriving read takes the values from its window's slot.)
+        # start while the last reads of this one are in flight). With the per-window time test
+        # the window's tag and the read's clip bit travel instead, and the arriving read takes
+        # the values from its window's slot.
         if not test:
             tag = data.StructLayout({"valid": 1, "k_fx": signed(lay.k_bits), "mode": ScoreMode,
                                      "cmin": unsigned(lay.count_bits)})
