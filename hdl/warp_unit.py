@@ -179,6 +179,9 @@ class WarpUnit(wiring.Component):
         self._lay = layouts(config, t_bits)
         self._plan = _plan(config)
         self._latency = self._plan["latency"]
+        #: Filled by :meth:`elaborate`, for tests: per stage point ``j = 2, 3, ...`` the
+        #: stage's ``(valid, close, PX, PY)`` signals (the point after its clamp).
+        self.stage_points: list[tuple] = []
         lay = self._lay
         super().__init__({
             "i_stream": In(stream.Signature(lay.clock_item)),
@@ -203,6 +206,7 @@ class WarpUnit(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         cfg, lay = self._config, self._lay
+        self.stage_points = []
         gw = GoldenWarp(cfg)
         wf = cfg.warp
         fp, fv, fg, fpq = gw.fp, gw.fv, gw.fg, gw.fpq
@@ -497,6 +501,7 @@ class WarpUnit(wiring.Component):
                 "PY": (uy, bits(f"Y{j}")),
                 **coef_fields(st),
             }, drop=("ux", "uy", "mx", "my") + flags + tuple(bounds_p0))
+            self.stage_points.append((st["valid"], st["close"], st["PX"], st["PY"]))
             st = velocity(st, j)
 
         # ---- output: x' = rshift_round((x << Fv) - dt * sum f_i k_i, Fv) ------------------

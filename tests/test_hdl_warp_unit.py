@@ -55,7 +55,9 @@ def make_windows(cfg, rng, n_win, n_ev, kinds):
     return wins
 
 
-def run_warp(cfg, wins, src=None, snk=None, csrc=None, mult_primitive="fabric"):
+def run_warp(cfg, wins, src=None, snk=None, csrc=None, mult_primitive="fabric", monitors=()):
+    """Simulate the WarpUnit on ``wins``; ``monitors``: functions ``f(dut)`` returning
+    background processes (they see the elaborated unit)."""
     dut = WarpUnit(cfg, mult_primitive=mult_primitive)
     lay = layouts(cfg)
     clock = GoldenClock(cfg)
@@ -88,7 +90,8 @@ def run_warp(cfg, wins, src=None, snk=None, csrc=None, mult_primitive="fabric"):
         got["t"] = await stream_collect(ctx, dut.o_stream, until=until, pacing=snk)
 
     run_simulation(dut, [producer, coeff_producer, consumer],
-                   max_cycles=30 * len(items) + 3000, name="warp_unit")
+                   max_cycles=30 * len(items) + 3000, name="warp_unit",
+                   background=[f(dut) for f in monitors])
     return got["t"], dut
 
 
@@ -219,6 +222,82 @@ def test_stage_point_clamp(order):
     assert clamped > 0, "the test must drive some stage point into the clamp"
     got, _ = run_warp(cfg, wins)
     check(cfg, wins, got)
+
+
+def boundary_events(cfg, coeffs, margin=(-1, 0, 1, 2)):
+    """Events whose unclamped stage points (``P0 - rshift_round(m, s)``, from the golden
+    trace) land exactly on ``+-(L + d)`` for every ``d`` in ``margin``, per stage point and
+    axis: ``(x, y, dt)`` arrays, sorted by dt, and the set of ``(j, axis, value)`` reached."""
+    gw = GoldenWarp(cfg)
+    lims = dict(zip("XY", gw.limit))
+    dt = np.arange(cfg.window_us)
+    picks, reached = set(), set()
+    for x0, y0 in ((0, 0), (cfg.width - 1, cfg.height - 1), (0, cfg.height - 1),
+                   (cfg.width - 1, 0)):
+        tr = gw.warp(np.full(dt.size, x0), np.full(dt.size, y0), dt, coeffs, trace=True).trace
+        for j, e in enumerate(gw.point_shift):
+            s = gw.fv - gw.fp + e
+            for a, lim in lims.items():
+                m = tr[f"m{a.lower()}{j + 2}"]
+                unclamped = tr[f"{a}0"] - ((m + ((1 << (s - 1)) if s else 0)) >> s)
+                for v in [sg * (lim + d) for d in margin for sg in (1, -1)]:
+                    hit = np.flatnonzero(unclamped == v)
+                    if hit.size and (j + 2, a, v) not in reached:
+                        reached.add((j + 2, a, v))
+                        picks.add((int(dt[hit[0]]), x0, y0))
+    t, x, y = (np.array(c) for c in zip(*sorted(picks)))
+    return x, y, t, reached
+
+
+def run_warp_probed(cfg, wins, **kw):
+    """:func:`run_warp`, recording every event's stage points as the RTL holds them after
+    the clamp: ``{j: [(PX, PY), ...]}`` in event order."""
+    seen = {}
+
+    def probe(dut):
+        async def process(ctx):
+            while True:
+                await ctx.tick()
+                for j, (v, c, px, py) in enumerate(dut.stage_points):
+                    if ctx.get(v) and not ctx.get(c):
+                        seen.setdefault(j + 2, []).append((ctx.get(px), ctx.get(py)))
+        return process
+
+    got, dut = run_warp(cfg, wins, monitors=[probe], **kw)
+    return got, dut, seen
+
+
+@pytest.mark.parametrize("order", [2, 3, 4])
+def test_stage_points_at_the_clamp_limit(order):
+    # The output address hides a one-unit change of a stage point, so this test reads the
+    # stage points themselves (WarpUnit.stage_points) and compares them with the golden
+    # trace, on events whose unclamped points land exactly on L - 1, L, L + 1 and L + 2 (and
+    # their negatives) for every stage point and axis: a clamp compare off by one fails it.
+    cfg = make_config(order=order, window_us=400_000)
+    gw = GoldenWarp(cfg)
+    cam = Camera(cfg.width, cfg.height, fx=0.9 * cfg.width, fy=0.9 * cfg.width,
+                 cx=cfg.cx_fx / (1 << cfg.warp.coord_frac),
+                 cy=cfg.cy_fx / (1 << cfg.warp.coord_frac))
+    wins, reached = [], set()
+    for sign in (1, -1):
+        c = quantise_coeffs(cfg, sign * np.array([6.0, -7.0, 3.0]), cam, cfg.thr_max)
+        x, y, dt, r = boundary_events(cfg, c)
+        reached |= r
+        wins.append((c, x, y, dt, 0, 0))
+    lx, ly = gw.limit
+    want = {(j + 2, a, sg * (lim + d)) for j in range(len(gw.points))
+            for a, lim in (("X", lx), ("Y", ly)) for d in (0, 1) for sg in (1, -1)}
+    assert want <= reached, f"not reached: {sorted(want - reached)}"
+    got, dut, seen = run_warp_probed(cfg, wins, src=Pacing(0.3, 3, 1), snk=Pacing(0.4, 6, 2))
+    check(cfg, wins, got)
+    traces = [gw.warp(x, y, dt, c, trace=True).trace for c, x, y, dt, *_ in wins]
+    for j in range(2, 2 + len(gw.points)):
+        exp = [(int(a), int(b)) for tr in traces for a, b in zip(tr[f"X{j}"], tr[f"Y{j}"])]
+        rtl = seen.get(j, [])
+        bad = [i for i, (a, b) in enumerate(zip(rtl, exp)) if a != b]
+        assert len(rtl) == len(exp) and not bad, \
+            f"stage point {j}: {len(rtl)} events, golden {len(exp)}; first differences " \
+            f"(RTL, golden): {[(rtl[i], exp[i]) for i in bad[:4]]}"
 
 
 @pytest.mark.parametrize("order", [3, 4])
