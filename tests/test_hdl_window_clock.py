@@ -25,7 +25,7 @@ def make_stream(rng, n_events, t0, gaps=True, bad=0):
     y = rng.integers(0, CFG.height, n_events)
     if bad:
         idx = rng.choice(n_events, bad, replace=False)
-        x[idx[: bad // 2]] = CFG.width + 1
+        x[idx[: bad // 2]] = CFG.width + np.arange(bad // 2) % 2   # just out, and beyond
         y[idx[bad // 2:]] = CFG.height
     return t.astype(np.int64), x, y
 
@@ -120,11 +120,12 @@ def test_events_closes_and_empty_windows(seed, src, snk):
 
 
 def test_timestamp_wrap_and_window_edges():
-    # Windows straddle 2**32; events exactly at t_start + W belong to the next window.
+    # Windows straddle 2**32; events exactly at t_start + W belong to the next window, and
+    # one lies exactly at the start of the window that wraps (t_start > t_end as registers).
     W = CFG.window_us
     t0 = (1 << 32) - 2500
-    t = np.array([t0, t0 + 1, t0 + W - 1, t0 + W, t0 + W, t0 + 2 * W + 7, t0 + 5 * W - 1,
-                  t0 + 5 * W], dtype=np.int64)
+    t = np.array([t0, t0 + 1, t0 + W - 1, t0 + W, t0 + W, t0 + 2 * W, t0 + 2 * W + 7,
+                  t0 + 5 * W - 1, t0 + 5 * W], dtype=np.int64)
     x = np.arange(len(t)) % CFG.width
     y = np.arange(len(t)) % CFG.height
     t_end = t0 + 6 * W
