@@ -99,6 +99,22 @@ def test_split_truth():
     req, ign = split_truth(boxes, min_extent=5)
     assert req == [(10, 10, 29, 29), (0, 0, 9, 9)], req
     assert ign == [(50, 0, 70, 5), (80, 80, 120, 120)], ign
+    # Each extent (max - min) must exceed min_extent: exactly 5 rows or columns is too small.
+    req, ign = split_truth([(100, 0, 105, 40), (100, 0, 106, 40), (0, 100, 40, 105),
+                            (0, 100, 40, 106)], min_extent=5)
+    assert req == [(100, 0, 106, 40), (0, 100, 40, 106)], req
+    assert ign == [(100, 0, 105, 40), (0, 100, 40, 105)], ign
+
+
+def test_half_covered_detection_is_on_the_object():
+    """Exactly ``cover`` (half) of a detection's pixels inside the grown truth box is enough:
+    OBJ grown by 2 is rows and columns 8..31; columns 20..43 put 12 of 24 inside."""
+    d = (8, 20, 31, 43)
+    assert coverage(d, [OBJ], margin=2) == 0.5
+    s = score_window([OBJ], [det(*d)])
+    check(s, detection_area=True, false_alarms=0, missed=0)
+    s = score_window([OBJ], [det(8, 21, 31, 44)])           # 11 of 24: a false alarm
+    check(s, detection_area=False, false_alarms=1, missed=1)
 
 
 def test_hungarian_beats_greedy():
