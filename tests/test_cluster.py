@@ -98,11 +98,12 @@ def test_extent_filter_centre_and_order():
     m[60:67, 2:9] = True    # 7x7: extents 6 > 5, kept; its first pixel comes second
     m[10:16, 40:60] = True  # 6 rows: row extent 5, dropped
     m[20:30, 70:77] = True  # 10 x 7, kept; first pixel first
+    m[40:60, 20:26] = True  # 6 columns: column extent 5, dropped
     det = cluster_mask(m, eps=3.0)
     assert det == [Detection(center=(24, 73), bbox=(20, 70, 29, 76), pixels=70),
                    Detection(center=(63, 5), bbox=(60, 2, 66, 8), pixels=49)], f"{det}"
     assert cluster_mask(m, eps=3.0, method="sklearn") == det, "sklearn"
-    assert len(cluster_mask(m, eps=3.0, min_extent=4)) == 3, "min_extent 4 keeps all three"
+    assert len(cluster_mask(m, eps=3.0, min_extent=4)) == 4, "min_extent 4 keeps all four"
 
 
 def test_scale_gives_full_resolution_boxes():
