@@ -6,6 +6,7 @@ import pytest
 from evcollide.golden.config import COEFF_NAMES, PipelineConfig, WarpFormat, WindowCoeffs
 from evcollide.golden.model import WarpUnit as GoldenWarp
 from evcollide.golden.model import WindowClock as GoldenClock
+from evcollide.golden.model import rshift_round
 from evcollide.golden.types import Camera
 from evcollide.host.coeffs import quantise_coeffs
 from evcollide.hdl.layouts import ItemKind, layouts
@@ -19,10 +20,15 @@ def make_config(width=16, height=12, binning=1, order=3, window_us=10_000):
                           warp=WarpFormat.design(width, height, window_us, order=order))
 
 
+def camera(cfg):
+    """A pinhole camera of the configuration's frame, centred where its warp is."""
+    return Camera(cfg.width, cfg.height, fx=0.9 * cfg.width, fy=0.9 * cfg.width,
+                  cx=cfg.cx_fx / (1 << cfg.warp.coord_frac),
+                  cy=cfg.cy_fx / (1 << cfg.warp.coord_frac))
+
+
 def realistic_coeffs(cfg, rng, rate=30.0):
-    cam = Camera(cfg.width, cfg.height, fx=0.9 * cfg.width, fy=0.9 * cfg.width,
-                 cx=cfg.cx_fx / (1 << cfg.warp.coord_frac),
-                 cy=cfg.cy_fx / (1 << cfg.warp.coord_frac))
+    cam = camera(cfg)
     w = rng.uniform(-rate, rate, 3)
     thr = int(rng.integers(cfg.thr_min, cfg.thr_max + 1))
     return quantise_coeffs(cfg, w, cam, thr)
@@ -239,7 +245,7 @@ def boundary_events(cfg, coeffs, margin=(-1, 0, 1, 2)):
             s = gw.fv - gw.fp + e
             for a, lim in lims.items():
                 m = tr[f"m{a.lower()}{j + 2}"]
-                unclamped = tr[f"{a}0"] - ((m + ((1 << (s - 1)) if s else 0)) >> s)
+                unclamped = tr[f"{a}0"] - rshift_round(m, s)
                 for v in [sg * (lim + d) for d in margin for sg in (1, -1)]:
                     hit = np.flatnonzero(unclamped == v)
                     if hit.size and (j + 2, a, v) not in reached:
@@ -275,9 +281,7 @@ def test_stage_points_at_the_clamp_limit(order):
     # their negatives) for every stage point and axis: a clamp compare off by one fails it.
     cfg = make_config(order=order, window_us=400_000)
     gw = GoldenWarp(cfg)
-    cam = Camera(cfg.width, cfg.height, fx=0.9 * cfg.width, fy=0.9 * cfg.width,
-                 cx=cfg.cx_fx / (1 << cfg.warp.coord_frac),
-                 cy=cfg.cy_fx / (1 << cfg.warp.coord_frac))
+    cam = camera(cfg)
     wins, reached = [], set()
     for sign in (1, -1):
         c = quantise_coeffs(cfg, sign * np.array([6.0, -7.0, 3.0]), cam, cfg.thr_max)
