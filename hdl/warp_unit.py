@@ -466,10 +466,13 @@ class WarpUnit(wiring.Component):
             bounds_p0 = {}
             for a in "xy":
                 if acts[a]:
+                    # (with the rounding folded in: floor((m + h) / 2**s) < A is
+                    # m < (A << s) - h, and > B is m >= ((B + 1) << s) - h)
                     p0 = st[f"{a.upper()}0"]
-                    sh = signed(len(p0) + (not p0.shape().signed) + lims[a].bit_length() + 1)
-                    bounds_p0[f"{a}0_lo"] = (p0 - lims[a], sh)     # P0 - L
-                    bounds_p0[f"{a}0_hi"] = (p0 + lims[a], sh)     # P0 + L
+                    sh = signed(len(p0) + (not p0.shape().signed) + lims[a].bit_length() + 2
+                                + s)
+                    bounds_p0[f"{a}0_lo"] = (((p0 - lims[a]) << s) - h, sh)
+                    bounds_p0[f"{a}0_hi"] = (((p0 + lims[a] + 1) << s) - h, sh)
             st = mul_stage(st, {
                 "mx": (tdt, kx, bits(f"mx{j}")),
                 "my": (tdt, ky, bits(f"my{j}")),
@@ -481,10 +484,11 @@ class WarpUnit(wiring.Component):
             flags = ()
             if plan[f"clamp{j}"]:
                 cmp = {}
-                for a, r in (("x", rx), ("y", ry)):
+                for a in "xy":
                     if acts[a]:
-                        cmp[f"u{a}_hi"] = (r < st[f"{a}0_lo"], 1)     # u > L
-                        cmp[f"u{a}_lo"] = (r > st[f"{a}0_hi"], 1)     # u < -L
+                        mm = st[f"m{a}"]
+                        cmp[f"u{a}_hi"] = (mm < st[f"{a}0_lo"], 1)    # u > L
+                        cmp[f"u{a}_lo"] = (mm >= st[f"{a}0_hi"], 1)   # u < -L
                 flags = tuple(cmp)
                 st = stage(st, {
                     "ux": (ux, bits(f"X{j}", 0, bounds_nc)),
