@@ -265,3 +265,81 @@ class Bank(wiring.Component):
         else:
             m.d.comb += self.rd_data.eq(Cat(*lane_out))
         return m
+
+
+class DP16KDFIFO(wiring.Component):
+    """A first-word-fall-through FIFO of ``width``-bit words on DP16KD blocks whose read
+    side uses the block's output register (``REGMODE_B = "OUTREG"``, :func:`_dp16kd`), with
+    the ports of ``amaranth.lib.fifo.SyncFIFOBuffered``: ``w_data``, ``w_en``, ``w_rdy``,
+    ``r_data``, ``r_en``, ``r_rdy``, ``level``.
+
+    Why: ``SyncFIFOBuffered`` maps to a DP16KD without its output register, whose 5.8 ns
+    clock-to-output then feeds the consumer's logic (the host link's transmit FIFO -> the
+    UART was the critical path of a davis240 and a davis346 build, docs/board.md). Here the
+    block's data reaches only a small queue of :data:`QUEUE` words in flip-flops, which the
+    consumer reads.
+
+    Behaviour: a word written on clock ``n`` (``w_en & w_rdy``) can leave on clock ``n + 5``
+    at the earliest (one clock to the block, two in its read, two through the queue, measured
+    in tests/test_hdl_bank_fifo.py); one word a
+    clock in and out; ``w_rdy`` while the block holds fewer than ``depth`` words not yet read
+    out of it, so it holds up to ``depth + QUEUE`` words in all; ``level`` counts them all.
+    Reads are issued while the queue plus the reads in flight leave room, so no read is lost.
+    ``depth`` is a power of two, 2 .. 16384 (the blocks' address space)."""
+
+    QUEUE = 6
+
+    def __init__(self, width: int, depth: int):
+        if not isinstance(width, int) or not 1 <= width <= 36:
+            raise reject(self, ValueError(f"DP16KDFIFO width must be an int in 1..36, "
+                                          f"not {width!r}"))
+        if not isinstance(depth, int) or depth < 2 or depth > 16384 or depth & (depth - 1):
+            raise reject(self, ValueError(f"DP16KDFIFO depth must be a power of two in "
+                                          f"2..16384, not {depth!r}"))
+        self._width, self._depth = width, depth
+        super().__init__({
+            "w_data": In(width), "w_en": In(1), "w_rdy": Out(1),
+            "r_data": Out(width), "r_en": In(1), "r_rdy": Out(1),
+            "level": Out(range(depth + self.QUEUE + 1)),
+        })
+
+    @property
+    def depth(self) -> int:
+        """Words the block holds; the FIFO holds up to ``depth + QUEUE``."""
+        return self._depth
+
+    def elaborate(self, platform):
+        from .streams import StreamFIFO
+        m = Module()
+        D, Q = self._depth, self.QUEUE
+        ab = (D - 1).bit_length()
+        wp = Signal(ab)
+        rp = Signal(ab)
+        stored = Signal(range(D + 1))       # words in the block, not yet read out of it
+        flight = Signal(2)                  # reads issued one and two clocks ago
+        m.submodules.queue = q = StreamFIFO(self._width, Q)
+        rd_q = Signal(self._width)
+        write = self.w_en & self.w_rdy
+        # A read only of words written on an earlier clock (``stored`` counts them), while the
+        # queue has room for it and the reads in flight.
+        issue = (stored != 0) & (q.level + flight[0] + flight[1] < Q)
+        _dp16kd(m, "block", max(D, 1024), self._width, rp, wp,
+                self.w_data, write, rd_q)
+        m.d.comb += [
+            self.w_rdy.eq(stored != D),
+            q.i_stream.valid.eq(flight[1]),
+            q.i_stream.payload.eq(rd_q),
+            self.r_data.eq(q.o_stream.payload),
+            self.r_rdy.eq(q.o_stream.valid),
+            q.o_stream.ready.eq(self.r_en),
+            self.level.eq(stored + flight[0] + flight[1] + q.level),
+        ]
+        m.d.sync += [
+            flight.eq(Cat(issue, flight[0])),
+            stored.eq(stored + write - issue),
+        ]
+        with m.If(write):
+            m.d.sync += wp.eq(wp + 1)
+        with m.If(issue):
+            m.d.sync += rp.eq(rp + 1)
+        return m

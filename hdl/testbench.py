@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from amaranth.hdl import Cat, Elaboratable, Module, Mux, Signal
 from amaranth.lib import data
+from amaranth.lib.memory import Memory
 from amaranth.sim import Simulator
 
 __all__ = ["Pacing", "SimulationTimeout", "Transfers", "stream_send", "stream_collect",
@@ -231,4 +232,46 @@ class MULT18X18DModel(Elaboratable):
                 m.d.sync += p.eq(a.as_signed() * b.as_signed())
         else:
             m.d.comb += p.eq(a.as_signed() * b.as_signed())
+        return m
+
+
+class DP16KDModel(Elaboratable):
+    """Behaviour of the ECP5 DP16KD as the board's banks use it (Lattice TN1264 / Yosys's
+    ECP5 map): DATA_WIDTH 18, 9, 4, 2 or 1 with the address on AD[13:4], [13:3], [13:2],
+    [13:1], [13:0]; in x18 mode AD[1:0] are port A's byte enables; port A writes on WEA & CEA,
+    port B reads synchronously, REGMODE_B = OUTREG adds its output register. Stands in for
+    ``Instance("DP16KD", ...)`` so the bank's wiring of the primitive is simulated."""
+
+    def __init__(self, kind, **kw):
+        assert kind == "DP16KD", kind
+        self.kw = kw
+
+    def elaborate(self, platform):
+        k = self.kw
+        m = Module()
+        w = k["p_DATA_WIDTH_B"]
+        assert k["p_DATA_WIDTH_A"] == w, "port widths differ"
+        shift = {18: 4, 9: 3, 4: 2, 2: 1, 1: 0}[w]
+        assert k["p_REGMODE_A"] == "NOREG" and k["p_REGMODE_B"] in ("NOREG", "OUTREG")
+        mem = Memory(shape=w, depth=16384 >> shift, init=[])
+        m.submodules.mem = mem
+        we = k["i_WEA"] & k["i_CEA"]
+        if w == 18:  # two 9-bit bytes, written where AD[1:0] enables them
+            wp = mem.write_port(granularity=9)
+            en = Cat(we & k["i_ADA0"], we & k["i_ADA1"])
+        else:
+            wp = mem.write_port()
+            en = we
+        rp = mem.read_port()
+        m.d.comb += [
+            wp.addr.eq(Cat(*(k[f"i_ADA{i}"] for i in range(shift, 14)))),
+            wp.data.eq(Cat(*(k[f"i_DIA{i}"] for i in range(w)))),
+            wp.en.eq(en),
+            rp.addr.eq(Cat(*(k[f"i_ADB{i}"] for i in range(shift, 14)))),
+        ]
+        do = Cat(*(k[f"o_DOB{i}"] for i in range(w)))
+        if k["p_REGMODE_B"] == "OUTREG":
+            m.d.sync += do.eq(rp.data)
+        else:
+            m.d.comb += do.eq(rp.data)
         return m

@@ -167,7 +167,14 @@ def run_board(cfg, words, coeffs, n_sets, *, host=b"", pacing=None, name="board"
     return wins, asm, parser, bench
 
 
-def test_board_windows_match_golden():
+@pytest.mark.parametrize("primitive", ["memory", "dp16kd"])
+def test_board_windows_match_golden(monkeypatch, primitive):
+    # "dp16kd": the board top's banks and transmit FIFO (hdl/bank.py), through the
+    # behavioural model of the primitive
+    if primitive == "dp16kd":
+        import evcollide.hdl.bank as bank
+        from evcollide.hdl.testbench import DP16KDModel
+        monkeypatch.setattr(bank, "Instance", DP16KDModel)
     cfg = PipelineConfig(width=16, height=12, window_us=2000, score="time_or_count",
                          count_min=2, morphology="open")
     ev = synthetic_events(cfg, 3, 50, seed=4, blob=6)
@@ -184,7 +191,8 @@ def test_board_windows_match_golden():
     fmt = LinkFormat(cfg)
     wins, asm, parser, bench = run_board(cfg, words, coeffs, len(exp),
                                          host=fmt.config_message("time_or_count", 2),
-                                         pacing=Pacing(0.3, 4, 2), name="board_golden")
+                                         pacing=Pacing(0.3, 4, 2), name="board_golden",
+                                         bank_primitive=primitive)
     assert asm.fingerprint == fmt.fingerprint, "INFO must carry the configuration fingerprint"
     assert asm.origin == int(ev["t"][0])
     assert parser.errors == 0 and asm.errors == 0

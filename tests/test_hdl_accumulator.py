@@ -3,14 +3,13 @@ bank swaps, empty windows, stalls while the scan of the previous window is not d
 
 import numpy as np
 import pytest
-from amaranth.hdl import Cat, Elaboratable, Module
 
 from evcollide.golden.config import PipelineConfig
 from evcollide.golden.model import Accumulator as GoldenAcc
 from evcollide.hdl.accumulator import Accumulator
 from evcollide.hdl.bank import BANK_LATENCY
 from evcollide.hdl.layouts import ItemKind, layouts
-from evcollide.hdl.testbench import Pacing, run_simulation, stream_send
+from evcollide.hdl.testbench import DP16KDModel, Pacing, run_simulation, stream_send
 
 CFG = PipelineConfig(width=16, height=12)
 
@@ -161,49 +160,6 @@ def test_stall_when_scan_not_done_is_counted():
     # Window 1 closes 20 events after window 0 while window 0's scan waits 100 clocks.
     assert stalls[1] > 100, f"stalls per window {stalls}"
     assert stalls[0] == 0, f"stalls per window {stalls}"
-
-
-class DP16KDModel(Elaboratable):
-    """Behaviour of the ECP5 DP16KD as the board's banks use it (Lattice TN1264 / Yosys's
-    ECP5 map): DATA_WIDTH 18, 9, 4, 2 or 1 with the address on AD[13:4], [13:3], [13:2],
-    [13:1], [13:0]; in x18 mode AD[1:0] are port A's byte enables; port A writes on WEA & CEA,
-    port B reads synchronously, REGMODE_B = OUTREG adds its output register. Stands in for
-    ``Instance("DP16KD", ...)`` so the bank's wiring of the primitive is simulated."""
-
-    def __init__(self, kind, **kw):
-        assert kind == "DP16KD", kind
-        self.kw = kw
-
-    def elaborate(self, platform):
-        from amaranth.lib.memory import Memory
-        k = self.kw
-        m = Module()
-        w = k["p_DATA_WIDTH_B"]
-        assert k["p_DATA_WIDTH_A"] == w, "port widths differ"
-        shift = {18: 4, 9: 3, 4: 2, 2: 1, 1: 0}[w]
-        assert k["p_REGMODE_A"] == "NOREG" and k["p_REGMODE_B"] in ("NOREG", "OUTREG")
-        mem = Memory(shape=w, depth=16384 >> shift, init=[])
-        m.submodules.mem = mem
-        we = k["i_WEA"] & k["i_CEA"]
-        if w == 18:  # two 9-bit bytes, written where AD[1:0] enables them
-            wp = mem.write_port(granularity=9)
-            en = Cat(we & k["i_ADA0"], we & k["i_ADA1"])
-        else:
-            wp = mem.write_port()
-            en = we
-        rp = mem.read_port()
-        m.d.comb += [
-            wp.addr.eq(Cat(*(k[f"i_ADA{i}"] for i in range(shift, 14)))),
-            wp.data.eq(Cat(*(k[f"i_DIA{i}"] for i in range(w)))),
-            wp.en.eq(en),
-            rp.addr.eq(Cat(*(k[f"i_ADB{i}"] for i in range(shift, 14)))),
-        ]
-        do = Cat(*(k[f"o_DOB{i}"] for i in range(w)))
-        if k["p_REGMODE_B"] == "OUTREG":
-            m.d.sync += do.eq(rp.data)
-        else:
-            m.d.comb += do.eq(rp.data)
-        return m
 
 
 @pytest.mark.parametrize("lanes", [((1024, 18), (4096, 4), (16384, 1)), ((32, 18), (64, 18)),

@@ -180,7 +180,8 @@ class BoardCore(wiring.Component):
         wiring.connect(m, lrx.o_coeff, cf.i_stream)
         wiring.connect(m, cf.o_stream, pipe.i_coeff)
         m.d.comb += [pipe.score.eq(lrx.score), pipe.count_min.eq(lrx.count_min)]
-        m.submodules.link_tx = ltx = LinkTx(cfg, tb, fifo_depth=self._tx_bytes)
+        m.submodules.link_tx = ltx = LinkTx(cfg, tb, fifo_depth=self._tx_bytes,
+                                            fifo_primitive=self._primitive)
         # A registered FIFO between the pipeline and the run builder: its ``ready`` (not full)
         # cuts the combinational ready path that would otherwise run from the run builder's
         # adjacency compare back through MaskOutput and the morphology chain (the critical

@@ -36,6 +36,7 @@ from amaranth.lib.wiring import In, Out
 from evcollide.golden.config import PipelineConfig
 from evcollide.host.board import BOARD_COUNTERS, TX_FIFO_BYTES, BoardMsg, HostMsg, LinkFormat
 
+from ..bank import DP16KDFIFO
 from ..checks import reject
 from ..layouts import MaskWordKind, ScoreMode, layouts
 from ..streams import StreamFIFO, sat_add
@@ -62,7 +63,7 @@ class LinkTx(wiring.Component):
     """
 
     def __init__(self, config: PipelineConfig, t_bits: int = 32, counter_bits: int = 32,
-                 fifo_depth: int = TX_FIFO_BYTES):
+                 fifo_depth: int = TX_FIFO_BYTES, fifo_primitive: str = "memory"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"LinkTx config must be a PipelineConfig, "
                                          f"not {config!r}"))
@@ -72,6 +73,15 @@ class LinkTx(wiring.Component):
             raise reject(self, ValueError(f"LinkTx fifo_depth must be an int >= "
                                           f"{2 * self._fmt.reserve}, not {fifo_depth!r}"))
         self._depth = fifo_depth
+        if fifo_primitive not in ("memory", "dp16kd"):
+            raise reject(self, ValueError(f"LinkTx fifo_primitive must be memory or dp16kd, "
+                                          f"not {fifo_primitive!r}"))
+        if fifo_primitive == "dp16kd" and fifo_depth & (fifo_depth - 1):
+            raise reject(self, ValueError(f"LinkTx fifo_depth must be a power of two with "
+                                          f"fifo_primitive dp16kd, not {fifo_depth}"))
+        self._fifo_primitive = fifo_primitive
+        # the DP16KD FIFO holds its small output queue beyond the block's depth
+        held = fifo_depth + (DP16KDFIFO.QUEUE if fifo_primitive == "dp16kd" else 0)
         super().__init__({
             "i_stream": In(stream.Signature(self._lay.mask_word)),
             "o_stream": Out(stream.Signature(8)),
@@ -81,7 +91,7 @@ class LinkTx(wiring.Component):
             "info_request": In(1),
             "started": In(1),
             "pixels_dropped": Out(counter_bits),
-            "fifo_level": Out(range(fifo_depth + 1)),
+            "fifo_level": Out(range(held + 1)),
         })
 
     @property
@@ -187,7 +197,11 @@ class LinkTx(wiring.Component):
         with m.If(self.info_request):
             m.d.sync += info_pend.eq(1)
 
-        m.submodules.fifo = fifo = SyncFIFOBuffered(width=8, depth=self._depth)
+        # the board top's (fifo_primitive "dp16kd"): the block's output register, not its
+        # 5.8 ns clock-to-output, in front of the UART (hdl/bank.py DP16KDFIFO)
+        m.submodules.fifo = fifo = (DP16KDFIFO(8, self._depth)
+                                    if self._fifo_primitive == "dp16kd" else
+                                    SyncFIFOBuffered(width=8, depth=self._depth))
         m.d.comb += [self.o_stream.payload.eq(fifo.r_data), self.o_stream.valid.eq(fifo.r_rdy),
                      fifo.r_en.eq(self.o_stream.ready), self.fifo_level.eq(fifo.level)]
         # Room for a mask message, registered: the level rises by at most one byte a clock, so
