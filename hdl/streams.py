@@ -3,7 +3,9 @@
 * :class:`StreamFIFO`: ``lib.fifo.SyncFIFOBuffered`` wrapped as a ``wiring.Component`` with
   ``i_stream`` / ``o_stream`` members of one payload shape (as Glasgow's ``Queue``). Its output
   is registered (the buffered FIFO's read data comes from a register), so it also cuts the
-  combinational ``ready`` path between the blocks it joins.
+  combinational ``ready`` path between the blocks it joins. ``storage="lutram"`` builds it
+  from ``lib.fifo.SyncFIFO`` (an asynchronous read, which no block RAM has) and one output
+  register, so Yosys cannot put it in an EBR whatever its depth.
 * :class:`StreamRegister`: one register stage between two streams (the payload leaves a
   flip-flop; for a source whose data comes straight from an EBR's slow clock-to-output).
 * :func:`sat_add`: a saturating counter update expression.
@@ -39,9 +41,16 @@ class StreamFIFO(wiring.Component):
     - rate: one payload a clock needs ``depth`` >= 3; with 1 or 2 the FIFO is full while its
       output register holds a payload and takes one every two clocks
       (tests/test_hdl_streams.py).
+    - ``storage``: ``"auto"`` (``SyncFIFOBuffered``: Yosys picks LUT RAM or an EBR by size) or
+      ``"lutram"`` (``depth - 1`` entries read asynchronously, then the output register: LUT
+      RAM at any depth, never an EBR, whose 5.8 ns clock-to-output would feed the consumer;
+      the same interface, level and rate, one clock more from an empty FIFO's input to its
+      output).
     """
 
-    def __init__(self, shape, depth: int):
+    STORAGES = ("auto", "lutram")
+
+    def __init__(self, shape, depth: int, storage: str = "auto"):
         try:
             Shape.cast(shape)
         except TypeError:
@@ -49,6 +58,12 @@ class StreamFIFO(wiring.Component):
                                          f"not {shape!r}")) from None
         self._shape = shape
         self._depth = check_int(self, "depth", depth, 1)
+        if storage not in self.STORAGES:
+            raise reject(self, ValueError(f"StreamFIFO storage must be one of "
+                                          f"{', '.join(self.STORAGES)}, not {storage!r}"))
+        if storage == "lutram" and self._depth < 2:
+            raise reject(self, ValueError("StreamFIFO storage 'lutram' needs depth >= 2"))
+        self._storage = storage
         super().__init__({
             "i_stream": In(stream.Signature(shape)),
             "o_stream": Out(stream.Signature(shape)),
@@ -62,6 +77,8 @@ class StreamFIFO(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         width = Shape.cast(self._shape).width
+        if self._storage == "lutram":
+            return self._elaborate_lutram(m, width)
         m.submodules.fifo = q = fifo.SyncFIFOBuffered(width=width, depth=self._depth)
         m.d.comb += [
             q.w_data.eq(self.i_stream.payload),
@@ -72,6 +89,27 @@ class StreamFIFO(wiring.Component):
             q.r_en.eq(self.o_stream.ready),
             self.level.eq(q.level),
         ]
+        return m
+
+    def _elaborate_lutram(self, m, width):
+        m.submodules.fifo = q = fifo.SyncFIFO(width=width, depth=self._depth - 1)
+        o = self.o_stream
+        out_valid = Signal()
+        out_data = Signal(width)
+        load = q.r_rdy & (~out_valid | o.ready)
+        m.d.comb += [
+            q.w_data.eq(self.i_stream.payload),
+            q.w_en.eq(self.i_stream.valid),
+            self.i_stream.ready.eq(q.w_rdy),
+            q.r_en.eq(load),
+            o.payload.eq(out_data),
+            o.valid.eq(out_valid),
+            self.level.eq(q.level + out_valid),
+        ]
+        with m.If(load):
+            m.d.sync += [out_data.eq(q.r_data), out_valid.eq(1)]
+        with m.Elif(o.ready):
+            m.d.sync += out_valid.eq(0)
         return m
 
 

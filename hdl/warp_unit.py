@@ -93,6 +93,10 @@ def _sum_tree(values):
 #: Widest signed operand of an ECP5 MULT18X18D, and where a wider operand is cut.
 _DSP = 18
 _CUT = 17
+#: Stages a product with an operand wider than a DSP adds: its partial products' DSP outputs are
+#: copied into fabric registers (the placer puts them between two DSPs that may sit 80 columns
+#: apart, docs/board.md "Session 16"), then merged.
+_MERGE_STAGES = 2
 # The stage fields a reset clears; every other field is data, used only where ``valid`` is
 # set, so its registers are reset-less: a reset fanned out to the warp's ~11k data flip-flops
 # was a 14,851-sink net through the fabric, the full board top's congestion and critical path.
@@ -141,7 +145,7 @@ def _plan(config: PipelineConfig) -> dict:
         yw = bounds["Y0" if j == 1 else f"Y{j}"][0]
         plan[f"v{j}a"] = max(xw, yw, coef["p"], coef["q"], coef["b"], coef["d"]) > _DSP
         plan[f"v{j}c"] = max(bounds[f"g{j}"][0], xw, yw) > _DSP
-        stages += 4 + plan[f"v{j}a"] + plan[f"v{j}c"]
+        stages += 4 + _MERGE_STAGES * (plan[f"v{j}a"] + plan[f"v{j}c"])
         if j <= n_points:
             k = j + 1
             single = _single_term(gw.points[j - 1])
@@ -153,9 +157,9 @@ def _plan(config: PipelineConfig) -> dict:
                        bounds[f"vy{i_k + 1}"][0] + sh)
             plan[f"p{k}"] = max(ops) > _DSP
             plan[f"clamp{k}"] = bounds_nc[f"X{k}"][1] > lx or bounds_nc[f"Y{k}"][1] > ly
-            stages += 2 + (single is None) + plan[f"p{k}"] + plan[f"clamp{k}"]
+            stages += 2 + (single is None) + _MERGE_STAGES * plan[f"p{k}"] + plan[f"clamp{k}"]
     plan["out"] = max(dt_eff, bounds["kx_out"][0], bounds["ky_out"][0]) > _DSP
-    stages += 5 + plan["out"]
+    stages += 5 + _MERGE_STAGES * plan["out"]
     plan["latency"] = stages
     return plan
 
@@ -287,6 +291,9 @@ class WarpUnit(wiring.Component):
                     fabric[name] = (a * b, shape)
             st = stage(st, fabric, drop=drop, registered=dsp)
             if merges or merges4:
+                # the partial products leave their DSPs' output registers into fabric ones:
+                # no DSP output routes straight to the adder that joins it to another DSP
+                st = stage(st, {})
                 upd = {n: ((st[f"{n}_hi"] << _CUT) + st[f"{n}_lo"], sh)
                        for n, sh in merges.items()}
                 for n, sh in merges4.items():
@@ -337,7 +344,7 @@ class WarpUnit(wiring.Component):
         side_depth = 4
         m.submodules.out_fifo = out_fifo = StreamFIFO(data.StructLayout({
             "kind": ItemKind, "addr": unsigned(lay.addr_bits), "tau": unsigned(lay.tau_bits),
-        }), depth)
+        }), depth, storage="lutram")
         m.submodules.side_fifo = side_fifo = StreamFIFO(lay.warp_item, side_depth)
 
         # credit = reserved < depth, kept as a flip-flop (the compare on the counter sat at the

@@ -1,7 +1,11 @@
-"""StreamFIFO and StreamRegister: order, nothing lost or duplicated under random stalls, and
-their rate when neither side pauses (one a clock; a StreamFIFO of depth 1 or 2 one every two)."""
+"""StreamFIFO (both storages) and StreamRegister: order, nothing lost or duplicated under random
+stalls, their rate when neither side pauses (one a clock; a StreamFIFO of depth 1 or 2 one every
+two), a full FIFO's level and capacity, and the LUT-RAM storage's asynchronous read (what keeps
+it out of an EBR)."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
@@ -30,8 +34,12 @@ def _through(dut, payloads, send: Pacing, recv: Pacing) -> Transfers:
                                        (lambda: StreamFIFO(8, 1), 2),
                                        (lambda: StreamFIFO(8, 2), 2),
                                        (lambda: StreamFIFO(8, 3), 1),
-                                       (lambda: StreamFIFO(8, 4), 1)],
-                         ids=["register", "fifo1", "fifo2", "fifo3", "fifo4"])
+                                       (lambda: StreamFIFO(8, 4), 1),
+                                       (lambda: StreamFIFO(8, 2, "lutram"), 2),
+                                       (lambda: StreamFIFO(8, 3, "lutram"), 1),
+                                       (lambda: StreamFIFO(8, 59, "lutram"), 1)],
+                         ids=["register", "fifo1", "fifo2", "fifo3", "fifo4", "lutram2",
+                              "lutram3", "lutram59"])
 def test_stream_stage_keeps_order_under_stalls_and_its_rate_without(make, step):
     rng = np.random.default_rng(11)
     payloads = [int(v) for v in rng.integers(0, 256, 300)]
@@ -47,3 +55,64 @@ def test_stream_stage_keeps_order_under_stalls_and_its_rate_without(make, step):
 def test_stream_register_rejects_a_bad_shape():
     with pytest.raises(TypeError, match="shape-castable"):
         StreamRegister("eight")
+
+
+@pytest.mark.parametrize("storage", StreamFIFO.STORAGES)
+@pytest.mark.parametrize("depth", [2, 5, 20])
+def test_stream_fifo_holds_depth_entries_and_counts_them(storage, depth):
+    """With the output stalled the FIFO takes exactly ``depth`` of the payloads offered,
+    ``level`` counts every one of them, and draining gives them back in order."""
+    dut = StreamFIFO(8, depth, storage)
+    seen: dict = {}
+
+    async def bench(ctx):
+        ctx.set(dut.o_stream.ready, 0)
+        taken = []
+        for k in range(depth + 5):
+            ctx.set(dut.i_stream.payload, k + 1)
+            ctx.set(dut.i_stream.valid, 1)
+            await ctx.delay(1e-9)
+            if ctx.get(dut.i_stream.ready):
+                taken.append(k + 1)
+            await ctx.tick()
+            assert ctx.get(dut.level) == len(taken)
+        ctx.set(dut.i_stream.valid, 0)
+        seen["taken"] = taken
+        ctx.set(dut.o_stream.ready, 1)
+        out = []
+        for _ in range(3 * depth + 5):
+            await ctx.delay(1e-9)
+            if ctx.get(dut.o_stream.valid):
+                out.append(ctx.get(dut.o_stream.payload))
+            await ctx.tick()
+        seen["out"] = out
+        assert ctx.get(dut.level) == 0
+
+    from amaranth.sim import Simulator
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    assert len(seen["taken"]) == depth
+    assert seen["out"] == seen["taken"]
+
+
+@pytest.mark.parametrize("storage,clocked", [("auto", True), ("lutram", False)])
+def test_stream_fifo_storage_read_port(storage, clocked):
+    """``lutram`` reads its memory asynchronously (no block RAM can), ``auto`` through a clocked
+    read port (Yosys may give it an EBR)."""
+    from amaranth.back import rtlil
+    text = rtlil.convert(StreamFIFO(30, 59, storage))
+    reads = [blk for blk in text.split("cell ")[1:] if blk.startswith("$memrd_v2")]
+    assert reads, "no memory read port"
+    for blk in reads:
+        flag = re.search(r"parameter \\CLK_ENABLE (?:1')?([01])\b", blk)
+        assert flag is not None, blk[:400]
+        assert (flag.group(1) == "1") == clocked, blk[:400]
+
+
+def test_stream_fifo_rejects_bad_storage():
+    with pytest.raises(ValueError, match="storage must be one of"):
+        StreamFIFO(8, 4, "bram")
+    with pytest.raises(ValueError, match="depth >= 2"):
+        StreamFIFO(8, 1, "lutram")

@@ -205,9 +205,10 @@ def test_throughput_one_event_per_clock():
         f"gaps up to {np.diff(span).max()} clocks in the second window"
     # 1 + 3 * 4 + (2 + 3) + 5 = 23 stages (the first stage point needs no weighted-sum stage:
     # dt * 3 is an input field), plus the second stage point's clamp and the merges of the
-    # dt products wider than a DSP (hdl.warp_unit._plan).
+    # dt products wider than a DSP (hdl.warp_unit._plan: two stages each, the partial
+    # products copied out of their DSPs, then merged).
     plan = _plan(cfg)
-    assert dut.latency == plan["latency"] == 23 + plan["clamp3"] + sum(
+    assert dut.latency == plan["latency"] == 23 + plan["clamp3"] + 2 * sum(
         plan[k] for k in ("p2", "p3", "out")), plan
 
 
