@@ -4,8 +4,8 @@
   ``i_stream`` / ``o_stream`` members of one payload shape (as Glasgow's ``Queue``). Its output
   is registered (the buffered FIFO's read data comes from a register), so it also cuts the
   combinational ``ready`` path between the blocks it joins. ``storage="lutram"`` builds it
-  from ``lib.fifo.SyncFIFO`` (an asynchronous read, which no block RAM has) and one output
-  register, so Yosys cannot put it in an EBR whatever its depth.
+  from a ring read asynchronously, marked ``ram_style = "distributed"``, and one output
+  register, so Yosys keeps it in LUT RAM whatever its depth.
 * :class:`StreamRegister`: one register stage between two streams (the payload leaves a
   flip-flop; for a source whose data comes straight from an EBR's slow clock-to-output).
 * :func:`sat_add`: a saturating counter update expression.
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from amaranth.hdl import Module, Mux, Shape, Signal, Value
 from amaranth.lib import fifo, stream, wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .checks import check_int, reject
@@ -44,8 +45,7 @@ class StreamFIFO(wiring.Component):
     - ``storage``: ``"auto"`` (``SyncFIFOBuffered``: Yosys picks LUT RAM or an EBR by size) or
       ``"lutram"`` (``depth - 1`` entries read asynchronously, then the output register: LUT
       RAM at any depth, never an EBR, whose 5.8 ns clock-to-output would feed the consumer;
-      the same interface, level and rate, one clock more from an empty FIFO's input to its
-      output).
+      the same interface, level, rate and latency).
     """
 
     STORAGES = ("auto", "lutram")
@@ -92,24 +92,40 @@ class StreamFIFO(wiring.Component):
         return m
 
     def _elaborate_lutram(self, m, width):
-        m.submodules.fifo = q = fifo.SyncFIFO(width=width, depth=self._depth - 1)
-        o = self.o_stream
-        out_valid = Signal()
+        # depth - 1 entries in a ring read asynchronously, then the output register. The
+        # memory says ram_style "distributed": Yosys would otherwise absorb the output register
+        # into the read port and, above about 48 entries, choose an EBR.
+        n = self._depth - 1
+        store = m.submodules.storage = Memory(shape=width, depth=n, init=[],
+                                              attrs={"ram_style": "distributed"})
+        wr = store.write_port()
+        rd = store.read_port(domain="comb")
+        produce = Signal(range(n))
+        consume = Signal(range(n))
+        held = Signal(range(n + 1))                 # entries in the ring
+        i, o = self.i_stream, self.o_stream
         out_data = Signal(width)
-        load = q.r_rdy & (~out_valid | o.ready)
+        out_valid = Signal()
+        put = i.valid & (held != n)
+        get = (held != 0) & (~out_valid | o.ready)
+
+        def step(ptr):
+            return Mux(ptr == n - 1, 0, ptr + 1)
+
         m.d.comb += [
-            q.w_data.eq(self.i_stream.payload),
-            q.w_en.eq(self.i_stream.valid),
-            self.i_stream.ready.eq(q.w_rdy),
-            q.r_en.eq(load),
-            o.payload.eq(out_data),
-            o.valid.eq(out_valid),
-            self.level.eq(q.level + out_valid),
+            i.ready.eq(held != n),
+            wr.addr.eq(produce), wr.data.eq(i.payload), wr.en.eq(put),
+            rd.addr.eq(consume),
+            o.payload.eq(out_data), o.valid.eq(out_valid),
+            self.level.eq(held + out_valid),
         ]
-        with m.If(load):
-            m.d.sync += [out_data.eq(q.r_data), out_valid.eq(1)]
+        with m.If(put):
+            m.d.sync += produce.eq(step(produce))
+        with m.If(get):
+            m.d.sync += [consume.eq(step(consume)), out_data.eq(rd.data), out_valid.eq(1)]
         with m.Elif(o.ready):
             m.d.sync += out_valid.eq(0)
+        m.d.sync += held.eq(held + put - get)
         return m
 
 
