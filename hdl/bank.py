@@ -319,14 +319,23 @@ class DP16KDFIFO(wiring.Component):
         flight = Signal(2)                  # reads issued one and two clocks ago
         m.submodules.queue = q = StreamFIFO(self._width, Q)
         rd_q = Signal(self._width)
-        write = self.w_en & self.w_rdy
         # A read only of words written on an earlier clock (``stored`` counts them), while the
         # queue has room for it and the reads in flight.
         issue = (stored != 0) & (q.level + flight[0] + flight[1] < Q)
+        # ``w_rdy`` = ``stored != D``, kept as a flip-flop: the compare on the counter would sit
+        # between the counter and every write decision of the producer (a davis346 build's
+        # critical path ran from ``stored`` through ``w_rdy`` into the link's serialiser and
+        # back into ``stored``). Its next value is one of three compares of the counter,
+        # chosen by the clock's net change (at most one word in and one out a clock).
+        w_rdy = Signal(init=1)
+        write = self.w_en & w_rdy
+        grow = write & ~issue
+        shrink = issue & ~write
+        m.d.sync += w_rdy.eq(Mux(grow, stored < D - 1, Mux(shrink, 1, stored != D)))
         _dp16kd(m, "block", max(D, 1024), self._width, rp, wp,
                 self.w_data, write, rd_q)
         m.d.comb += [
-            self.w_rdy.eq(stored != D),
+            self.w_rdy.eq(w_rdy),
             q.i_stream.valid.eq(flight[1]),
             q.i_stream.payload.eq(rd_q),
             self.r_data.eq(q.o_stream.payload),

@@ -26,10 +26,11 @@ Structure and timing:
   coefficients), then each velocity evaluation is 4 register stages (products; sums; ``g``
   products; velocity sums), each stage point 2 or 3 (weights, unless one weight alone: then
   ``dt * 3`` is an input field; ``dt`` multiply; subtract and round), the output 5 (weights;
-  multiply; round; frame test and the address's pair sums; address); plus one stage after
-  every product stage with an operand wider than a DSP (its partial products merged) and one
-  per stage-point clamp that can act. :func:`_plan` counts them (:attr:`latency`): davis240
-  RK3 29, RK4 (the default profile) 43.
+  multiply; round; frame test and the address's pair sums; address); plus two stages after
+  every product stage with an operand wider than a DSP (its partial products copied out of
+  their DSPs into fabric registers, then merged: ``_MERGE_STAGES``) and one per stage-point
+  clamp that can act. :func:`_plan` counts them (:attr:`latency`): davis240 RK3 34, RK4 (the
+  default profile) 55.
 - Credit flow control: the pipeline drains into an output FIFO of ``latency + 4`` entries and an
   item is taken only when pipeline plus FIFO hold fewer than that, so a stalled consumer never
   stalls the pipeline itself and throughput is one item a clock while ``o_stream`` keeps up.
