@@ -77,8 +77,7 @@ def main(argv=None) -> int:
             omega = OmegaSource(cam, imu=rec.imu(), window_us=quantum)
             for out in run_pipeline(rec, cam, omega, RunConfig(params=params, warp="pinhole")):
                 length = out.t_end_us - out.t_start_us
-                mode = ("rotating" if params.has_modes and length == params.moving_window_us
-                        else "still")
+                mode = out.extra.get("mode", "still")      # the pipeline's own mode decision
                 got = rec.ground_truth(length, out.t_start_us, "warped", params.warp_origin_us)
                 req, ign = split_truth(got[0] if got else [], params.min_extent)
                 sc = score_window(req, out.detections, ign, 0.5, mask=out.mask,
