@@ -506,6 +506,9 @@ class PipelineConfig:
             kw["per_window_rank"] = True   # and per-window erosion ranks
         modes = (params.for_mode(False), params.for_mode(True)) if params.has_modes \
             else (params,)
+        if any(m.edge_ref for m in modes):
+            raise ValueError("the edge reference (edge_ref, moving_edge_ref) is in the float "
+                             "reference only: the golden model and the RTL do not implement it")
         if any(m.two_sided or m.floor_z or m.clip_view for m in modes):
             kw["per_window_test"] = True   # and per-window time tests
             zs = {float(m.floor_z) for m in modes if m.floor_z}

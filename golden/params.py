@@ -23,7 +23,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 __all__ = ["AlgorithmParams", "PROFILES", "profile", "SCORES", "MORPHOLOGIES", "WARPS",
-           "WARP_REFERENCES", "FLOOR_COUNTS", "FLOOR_Z_MAX", "floor_threshold", "check_floor_z"]
+           "WARP_REFERENCES", "FLOOR_COUNTS", "FLOOR_Z_MAX", "EDGE_REF_MIN", "floor_threshold",
+           "check_floor_z"]
 
 SCORES = ("time", "count", "time_and_count", "time_or_count")
 MORPHOLOGIES = ("open", "close_open", "none")
@@ -35,6 +36,10 @@ WARP_REFERENCES = ("start", "centre")
 FLOOR_COUNTS = 4
 #: Largest ``floor_z``: the floor ``z / sqrt(12)`` of a one-event pixel stays below 1 window.
 FLOOR_Z_MAX = 3.0
+#: The edge reference (``edge_ref``) tests a pixel outside the view clip's box only when its
+#: scene is in view for at least this fraction of the window (shorter: too few events to
+#: judge; such pixels pass nothing, as under the clip alone).
+EDGE_REF_MIN = 0.5
 
 
 def check_floor_z(name: str, z) -> float:
@@ -108,8 +113,16 @@ class AlgorithmParams:
       at the window's first and last microsecond
       (:func:`evcollide.golden.reference.view_margins`); outside it (scene that leaves the
       view during the window, whose events are all early) no pixel passes the time test.
-    - ``moving_two_sided``, ``moving_floor_z``, ``moving_clip_view``: the same for the
-      rotating windows of a profile with ego-motion modes (the still ones keep their own).
+    - ``edge_ref`` (needs ``clip_view``; the float reference only, no hardware engine
+      implements it): outside the view clip's box a pixel is tested against the part of the
+      window its scene was in view, ``[t_in, t_out]``, instead of the whole window: its mean
+      against ``(t_in + t_out) / 2`` (shifted by the global mean's offset from the window's
+      middle) with the threshold scaled by ``u = (t_out - t_in) / W``; pixels with ``u <
+      EDGE_REF_MIN`` pass nothing (:func:`evcollide.golden.reference.view_fraction`;
+      docs/evaluation.md, "The edge reference").
+    - ``moving_two_sided``, ``moving_floor_z``, ``moving_clip_view``, ``moving_edge_ref``: the
+      same for the rotating windows of a profile with ego-motion modes (the still ones keep
+      their own).
     - ``warp_reference``: the time the warp compensates every event to: ``start`` (the window
       start, as published: ``t_0``) or ``centre`` (``t_start + window_us // 2``). The centre
       halves the longest rotation an event is warped over, which keeps the hardware's one
@@ -145,6 +158,8 @@ class AlgorithmParams:
     moving_two_sided: bool = False
     moving_floor_z: float = 0.0
     moving_clip_view: bool = False
+    edge_ref: bool = False
+    moving_edge_ref: bool = False
     motion_switch_rad_s: float = 0.04
     motion_lookback_us: int = 10_000
 
@@ -201,15 +216,21 @@ class AlgorithmParams:
             if mr != self.erode_rank and (mr == 16 or self.erode_rank == 16):
                 raise ValueError("ego-motion modes with two erosion ranks need both below 16 "
                                  "(one rank erosion stage, its rank per window)")
-        for name in ("two_sided", "clip_view", "moving_two_sided", "moving_clip_view"):
+        for name in ("two_sided", "clip_view", "moving_two_sided", "moving_clip_view",
+                     "edge_ref", "moving_edge_ref"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, not {getattr(self, name)!r}")
         for name in ("floor_z", "moving_floor_z"):
             check_floor_z(name, getattr(self, name))
         if mw is None and (self.moving_two_sided or self.moving_clip_view
-                           or float(self.moving_floor_z) > 0):
-            raise ValueError("moving_two_sided, moving_floor_z and moving_clip_view need "
-                             "ego-motion modes (moving_window_us)")
+                           or self.moving_edge_ref or float(self.moving_floor_z) > 0):
+            raise ValueError("moving_two_sided, moving_floor_z, moving_clip_view and "
+                             "moving_edge_ref need ego-motion modes (moving_window_us)")
+        if self.edge_ref and not self.clip_view:
+            raise ValueError("edge_ref needs clip_view (it tests the pixels outside the clip)")
+        if self.moving_edge_ref and not self.moving_clip_view:
+            raise ValueError("moving_edge_ref needs moving_clip_view (it tests the pixels "
+                             "outside the clip)")
         cap = self.moving_threshold_cap
         if cap is not None and not -1.0 <= float(cap) <= 1.0:
             raise ValueError(f"moving_threshold_cap must be None or in [-1, 1], not {cap!r}")
@@ -239,14 +260,15 @@ class AlgorithmParams:
             return self
         one = replace(self, moving_window_us=None, moving_threshold_cap=None,
                       moving_erode_rank=None, moving_two_sided=False, moving_floor_z=0.0,
-                      moving_clip_view=False)
+                      moving_clip_view=False, moving_edge_ref=False)
         if moving:
             one = replace(one, window_us=int(self.moving_window_us),
                           threshold_cap=self.moving_threshold_cap, gate_rad_s=None,
                           erode_rank=int(self.moving_erode_rank or self.erode_rank),
                           two_sided=bool(self.moving_two_sided),
                           floor_z=float(self.moving_floor_z),
-                          clip_view=bool(self.moving_clip_view))
+                          clip_view=bool(self.moving_clip_view),
+                          edge_ref=bool(self.moving_edge_ref))
         return one
 
     @property

@@ -42,11 +42,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .morphology import apply_morphology, support3x3
-from .params import WARPS, AlgorithmParams, floor_threshold
+from .params import EDGE_REF_MIN, WARPS, AlgorithmParams, floor_threshold
 from .types import EVENT_DTYPE, Camera
 from .warp import warp_none, warp_pinhole, warp_seed
 
-__all__ = ["WindowImages", "process_window", "warp_window", "view_margins", "clip_mask"]
+__all__ = ["WindowImages", "process_window", "warp_window", "view_margins", "clip_mask",
+           "view_fraction"]
 
 # Above this, the exact int64 form of the time test could overflow: fall back to float64.
 _INT_LIMIT = 2 ** 62
@@ -185,6 +186,81 @@ def view_margins(t_start_us: int, window_us: int, omega_cam, camera: Camera,
     return ml, mr, mt, mb
 
 
+def _unwarp(px: np.ndarray, py: np.ndarray, dt_us: np.ndarray, t_start_us: int,
+            omega_cam, camera: Camera, warp: str, t_origin_us: int, omega_seed,
+            reference_us: int, omega_slope, iterations: int = 4):
+    """Raw positions, at ``dt_us`` after the window start, of the scene whose warped position
+    is ``(px, py)``: the warp inverted by fixed-point iteration (``raw = p - (warp(raw) -
+    raw)``; the displacement changes little across the pixels it moves over, so a few
+    iterations reach a hundredth of a pixel at the presets' rates)."""
+    ev = np.zeros(px.size, dtype=EVENT_DTYPE)
+    ev["t"] = np.int64(t_start_us) + dt_us.astype(np.int64)
+    rx, ry = px.copy(), py.copy()
+    for _ in range(iterations):
+        if warp == "pinhole":
+            dt_s = (dt_us - float(reference_us)) * 1e-6
+            wx, wy = warp_pinhole(rx, ry, dt_s, omega_cam, camera, omega_slope)
+        elif warp == "seed":
+            t_s = (ev["t"] - np.int64(t_origin_us)).astype(np.float64) * 1e-6
+            omega = omega_cam if omega_seed is None else omega_seed
+            wx, wy = warp_seed(ry, rx, t_s, omega)
+        else:
+            return px.copy(), py.copy()
+        rx = rx - (wx - px)
+        ry = ry - (wy - py)
+    return rx, ry
+
+
+def view_fraction(t_start_us: int, window_us: int, omega_cam, camera: Camera,
+                  params: AlgorithmParams, warp: str = "pinhole", t_origin_us: int = 0,
+                  omega_seed=None, omega_slope=None, pixels=None, steps: int = 12):
+    """The edge reference's view interval (``params.edge_ref``) of grid pixels: ``(t_in,
+    t_out)`` in microseconds after the window start, the part of the window in which the
+    scene at the pixel's warped position is in the frame. A grid pixel of binning ``b`` is in
+    view when all four corner pixels of its ``b x b`` block are, each as an event is
+    (rounded into ``[0, width) x [0, height)``). The scene is in view at the warp's reference
+    time (the warp is the identity there); ``t_out`` is the first time after it, and ``t_in``
+    the last before it, at which it is out, found by bisection (``steps`` halvings of
+    the window, about 5 us at 20 ms; the view is taken as one interval: a window turns the
+    camera by a few degrees). ``pixels``: flat grid indices (default every pixel). Returns
+    float64 arrays ``(t_in, t_out)`` of ``pixels``' shape."""
+    w, h, b = int(camera.width), int(camera.height), int(params.binning)
+    gw = w // b
+    idx = np.arange((h // b) * gw) if pixels is None else np.asarray(pixels, dtype=np.int64)
+    gx, gy = idx % gw, idx // gw
+    ref = float(params.warp_origin_us)
+    omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
+
+    def in_view(t_us: np.ndarray) -> np.ndarray:
+        ok = np.ones(idx.size, dtype=bool)
+        for ox, oy in ((0, 0), (b - 1, 0), (0, b - 1), (b - 1, b - 1)):
+            rx, ry = _unwarp((gx * b + ox).astype(np.float64), (gy * b + oy).astype(np.float64),
+                             t_us, t_start_us, omega, camera, warp, t_origin_us, omega_seed,
+                             ref, omega_slope)
+            with np.errstate(invalid="ignore"):
+                ok &= (np.rint(rx) >= 0) & (np.rint(rx) < w) & (np.rint(ry) >= 0) \
+                    & (np.rint(ry) < h)
+        return ok
+
+    def boundary(inside_t: float, outside_t: float) -> np.ndarray:
+        """Per pixel the time between ``inside_t`` (in view) and ``outside_t`` where the
+        scene leaves the view; ``outside_t`` itself where it is still in view there."""
+        good = np.full(idx.size, inside_t)
+        edge = np.full(idx.size, outside_t)
+        out_at_end = ~in_view(edge)
+        for _ in range(steps):
+            mid = (good + edge) / 2
+            ok = in_view(mid)
+            good = np.where(ok, mid, good)
+            edge = np.where(ok, edge, mid)
+        return np.where(out_at_end, (good + edge) / 2, outside_t)
+
+    last = float(window_us) - 1.0
+    t_out = boundary(ref, last) if ref < last else np.full(idx.size, last)
+    t_in = boundary(ref, 0.0) if ref > 0 else np.zeros(idx.size)
+    return t_in, t_out
+
+
 def clip_mask(shape: tuple[int, int], margins: tuple[int, int, int, int]) -> np.ndarray:
     """The bool mask of a ``shape`` grid that the view clip's ``margins`` (:func:`view_margins`)
     leave in view."""
@@ -193,6 +269,32 @@ def clip_mask(shape: tuple[int, int], margins: tuple[int, int, int, int]) -> np.
     keep = np.zeros((gh, gw), dtype=bool)
     keep[top:max(top, gh - bottom), left:max(left, gw - right)] = True
     return keep
+
+
+def _edge_test(time_ok, keep, act, c_act, ts_act, g_mean, thr, t_start_us, window_us, omega,
+               camera, params, warp, t_origin_us, omega_seed, slope) -> None:
+    """The edge reference (``params.edge_ref``): sets ``time_ok`` (in place) of the pixels
+    with events outside the clip box ``keep`` that are in view for at least ``EDGE_REF_MIN``
+    of the window and whose mean lies the threshold, scaled by that fraction ``u``, after
+    (or, two-sided, before) the middle of their view interval shifted as the global mean is
+    from the window's middle."""
+    sel = ~keep.reshape(-1)[act]
+    if not np.any(sel):
+        return
+    pix = act[sel]
+    t_in, t_out = view_fraction(t_start_us, window_us, omega, camera, params, warp,
+                                t_origin_us, omega_seed, slope, pixels=pix)
+    u = (t_out - t_in + 1.0) / window_us           # inclusive microseconds, 1 in full view
+    c = c_act[sel]
+    thr_c = floor_threshold(thr, c, params.floor_z) if params.floor_z \
+        else np.full(c.shape, float(thr))
+    ref = (t_in + t_out) / 2 + (g_mean - (window_us - 1) / 2)
+    d = (ts_act[sel] / c - ref) / (u * window_us)
+    ok = d > thr_c
+    if params.two_sided:
+        ok |= -d > thr_c
+    flat = time_ok.reshape(-1)
+    flat[pix] = ok & (u >= EDGE_REF_MIN)
 
 
 def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camera,
@@ -267,8 +369,12 @@ def process_window(events: np.ndarray, t_start_us: int, omega_cam, camera: Camer
     score = score.reshape(gh, gw)
     time_ok = time_flat.reshape(gh, gw)
     if params.clip_view:
-        time_ok &= clip_mask((gh, gw), view_margins(t_start_us, window_us, omega, camera,
-                                                    params, warp, t_origin_us, omega_seed))
+        keep = clip_mask((gh, gw), view_margins(t_start_us, window_us, omega, camera,
+                                                params, warp, t_origin_us, omega_seed))
+        time_ok &= keep
+        if params.edge_ref and n_tot:
+            _edge_test(time_ok, keep, act, c_act, ts_act, g_mean, thr, t_start_us, window_us,
+                       w_ref, camera, params, warp, t_origin_us, omega_seed, slope)
     count_ok = count >= int(params.count_min)
     if params.score == "time":
         score_mask = time_ok

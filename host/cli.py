@@ -102,6 +102,10 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                    help="a profile with ego-motion modes: the rotating windows' time test only "
                         "where the scene is in view at the window's start and end (the "
                         "default: on; modes: off)")
+    g.add_argument("--moving-edge-ref", action=argparse.BooleanOptionalAction, default=None,
+                   help="a profile with ego-motion modes and the view clip: a rotating window "
+                        "also tests the pixels outside the clip, each against the part of the "
+                        "window its scene was in view (float engine only; off by default)")
     g.add_argument("--threshold-ms", type=float, default=None,
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,
@@ -212,7 +216,8 @@ def _params(args):
     moving_test = {}
     for option, field in (("--moving-two-sided", "moving_two_sided"),
                           ("--moving-floor-z", "moving_floor_z"),
-                          ("--moving-clip-view", "moving_clip_view")):
+                          ("--moving-clip-view", "moving_clip_view"),
+                          ("--moving-edge-ref", "moving_edge_ref")):
         v = getattr(args, field, None)
         if v is None:
             continue
@@ -242,7 +247,11 @@ def _params(args):
         except ValueError as e:
             raise InputError.option("--moving-window-ms", str(e)) from None
     if moving_test:
-        params = params.replace(**moving_test)
+        try:
+            params = params.replace(**moving_test)
+        except ValueError as e:   # e.g. --moving-edge-ref with --no-moving-clip-view
+            option = "--" + next(reversed(moving_test)).replace("_", "-")
+            raise InputError.option(option, str(e)) from None
     for option, field, ok, what, kind in (
             ("--flicker-lock", "flicker_lock", lambda v: 0.0 < v <= 1.0,
              "a number in (0, 1] or none", float),

@@ -1,0 +1,158 @@
+"""The edge reference (``AlgorithmParams.edge_ref``; float reference only): the view interval
+of each pixel and the time test it gives the strip outside the view clip."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from evcollide.golden.config import PipelineConfig
+from evcollide.golden.params import EDGE_REF_MIN, PROFILES, AlgorithmParams
+from evcollide.golden.reference import (_unwarp, clip_mask, process_window, view_fraction,
+                                        view_margins)
+from evcollide.golden.types import Camera, make_events
+from evcollide.golden.warp import warp_pinhole
+
+W = 20_000
+YAW = np.array([0.0, 2.0, 0.0])     # the scene leaves by the left border (test_view_margins)
+DAVIS240 = Camera(240, 180, 199.09, 198.83, 132.19, 110.71)
+
+
+def test_still_camera_is_in_view_all_window():
+    cam = DAVIS240
+    t_in, t_out = view_fraction(0, W, np.zeros(3), cam, AlgorithmParams(window_us=W))
+    assert t_in.shape == (240 * 180,)
+    assert (t_in == 0).all() and (t_out == W - 1).all()
+
+
+def test_view_interval_against_the_forward_warp():
+    """Under a yaw the left strip leaves the view: the scene at each warped pixel, placed at
+    its raw position by the inverse, warps back to within a hundredth of a pixel; it is in
+    view (rounded into the frame) 20 us before ``t_out`` and out of it 20 us after; the exit
+    time grows with the column, and the frame's inside never leaves."""
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W)
+    cols = np.arange(0, 30)
+    pix = 90 * 240 + cols                       # row 90, the first 30 columns
+    t_in, t_out = view_fraction(1_000, W, YAW, cam, p, pixels=pix)
+    assert (t_in == 0).all()
+    left = view_margins(1_000, W, YAW, cam, p)[0]
+    # the margin is the corners' (the worst row): in row 90 all but its last column leave
+    assert (t_out[:left - 1] < W - 1).all() and (t_out[left + 1:] == W - 1).all()
+    assert (np.diff(t_out[:left - 1]) > 0).all()
+    for c, t in zip(cols[:left - 1], t_out[:left - 1]):
+        for dt, inside in ((-20.0, True), (20.0, False)):
+            tt = np.array([t + dt])
+            rx, ry = _unwarp(np.array([float(c)]), np.array([90.0]), tt, 1_000, YAW, cam,
+                             "pinhole", 0, None, 0, None)
+            assert (np.rint(rx[0]) >= 0) == inside, (c, t, dt, rx)
+            # the inverse is the warp's: its raw point warps back onto the pixel
+            wx, wy = warp_pinhole(rx, ry, tt * 1e-6, YAW, cam)
+            assert abs(wx[0] - c) < 0.01 and abs(wy[0] - 90) < 0.01
+
+
+def test_binned_pixel_is_in_view_while_all_its_pixels_are():
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W)
+    _, fine = view_fraction(0, W, YAW, cam, p, pixels=np.array([90 * 240 + 8, 90 * 240 + 9]))
+    _, coarse = view_fraction(0, W, YAW, cam, p.replace(binning=2),
+                              pixels=np.array([45 * 120 + 4]))
+    assert coarse[0] == pytest.approx(min(fine), abs=10)
+
+
+def _window(cam, pixels):
+    """Events at warped pixels: ``{(x, y): fractions}`` places one event per fraction of the
+    pixel's view interval, at its raw position; returns the events in time order."""
+    p = AlgorithmParams(window_us=W)
+    where = np.array([y * cam.width + x for x, y in pixels])
+    t_in, t_out = view_fraction(0, W, YAW, cam, p, pixels=where)
+    px, py, ts = [], [], []
+    for i, ((x, y), fracs) in enumerate(pixels.items()):
+        f = np.asarray(fracs, dtype=np.float64)
+        ts.append(np.floor(t_in[i] + f * (t_out[i] - t_in[i])))
+        px.append(np.full(f.size, float(x)))
+        py.append(np.full(f.size, float(y)))
+    px, py, ts = np.concatenate(px), np.concatenate(py), np.concatenate(ts)
+    rx, ry = _unwarp(px, py, ts, 0, YAW, cam, "pinhole", 0, None, 0, None)
+    order = np.argsort(ts, kind="stable")
+    return make_events(ts[order].astype(np.int64), np.rint(rx[order]).astype(np.int64),
+                       np.rint(ry[order]).astype(np.int64), np.ones(ts.size, dtype=np.int8))
+
+
+def test_strip_pixels_are_tested_against_their_view_interval():
+    """A background of pixels with 8 events spread over their view interval (inside the
+    clip and in the strip); in the left strip pixel A (u about 0.75) holds 6 events late in
+    its interval, B (u about 0.75) 6 early ones, C (u below EDGE_REF_MIN) 6 late ones. The
+    clip alone passes none of them; the edge reference passes A, and B two-sided, never C nor
+    the background; inside the clip nothing changes."""
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W)
+    left = view_margins(0, W, YAW, cam, p)[0]
+    pix = np.array([60 * 240 + c for c in range(left)])
+    t_in, t_out = view_fraction(0, W, YAW, cam, p, pixels=pix)
+    u = (t_out - t_in + 1) / W
+    ca = int(np.flatnonzero(u > 0.7)[0])
+    cc = int(np.flatnonzero(u < EDGE_REF_MIN - 0.05)[-1])
+    spread = np.linspace(0.02, 0.98, 8)
+    scene = {(x, y): spread for y in range(20, 160, 7) for x in range(0, 240, 3)}
+    scene.update({(ca, 60): np.linspace(0.8, 0.97, 6), (ca, 70): np.linspace(0.03, 0.2, 6),
+                  (cc, 80): np.linspace(0.8, 0.97, 6)})
+    ev = _window(cam, scene)
+    base = AlgorithmParams(window_us=W, threshold=0.15, morphology="none", two_sided=True,
+                           floor_z=1.0, clip_view=True)
+
+    def mask(params):
+        return process_window(ev, 0, YAW, cam, params).score_mask
+
+    clip_only = mask(base)
+    edge = mask(base.replace(edge_ref=True))
+    one_sided = mask(base.replace(edge_ref=True, two_sided=False))
+    keep = clip_mask((180, 240), view_margins(0, W, YAW, cam, base))
+    assert not clip_only[60, ca] and not clip_only[70, ca] and not clip_only[80, cc]
+    assert edge[60, ca] and edge[70, ca] and not edge[80, cc]
+    assert one_sided[60, ca] and not one_sided[70, ca]
+    assert (edge[keep] == clip_only[keep]).all()
+    strip = ~keep
+    strip[60, ca] = strip[70, ca] = False
+    assert not edge[strip].any(), "the background of the strip never passes"
+
+
+def test_without_a_strip_the_edge_reference_changes_nothing():
+    cam = DAVIS240
+    rng = np.random.default_rng(3)
+    n = 20_000
+    ev = make_events(np.sort(rng.integers(0, W, n)), rng.integers(0, 240, n),
+                     rng.integers(0, 180, n), np.ones(n, dtype=np.int8))
+    p = AlgorithmParams(window_us=W, threshold=0.15, two_sided=True, floor_z=1.0,
+                        clip_view=True)
+    a = process_window(ev, 0, np.zeros(3), cam, p)
+    b = process_window(ev, 0, np.zeros(3), cam, p.replace(edge_ref=True))
+    assert (a.score_mask == b.score_mask).all() and (a.mask == b.mask).all()
+
+
+def test_params_and_engines():
+    with pytest.raises(ValueError, match="edge_ref needs clip_view"):
+        AlgorithmParams(edge_ref=True)
+    with pytest.raises(ValueError, match="moving_edge_ref need"):
+        AlgorithmParams(moving_edge_ref=True, moving_clip_view=True)
+    d = PROFILES["default"].replace(moving_edge_ref=True)
+    assert d.for_mode(True).edge_ref and not d.for_mode(False).edge_ref
+    assert not PROFILES["default"].moving_edge_ref
+    with pytest.raises(ValueError, match="float reference only"):
+        PipelineConfig.from_params(d, (240, 180))
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--engine", "golden"], "float reference only"),
+    (["--no-moving-clip-view"], "--moving-edge-ref"),
+    (["--profile", "still"], "--moving-edge-ref"),
+])
+def test_cli_refuses_what_has_no_edge_reference(extra, needle):
+    r = subprocess.run([sys.executable, "-m", "evcollide.host.cli", "evaluate", "--preset",
+                        "dynamic_1", "--duration", "0.05", "--moving-edge-ref", *extra],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
