@@ -19,7 +19,7 @@ A window may have several faults. Printed: the counts per preset and mode, and w
 and its detections).
 
     python scripts/window_failures.py dynamic_2 dynamic_3 [--seed 101 --seed 102]
-        [--duration 1] [--profile default] [--list]
+        [--duration 1] [--profile default] [--moving-edge-ref] [--list]
 
 docs/evaluation.md, "Where the rotating presets fail".
 """
@@ -64,9 +64,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, action="append")
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--profile", default="default")
+    ap.add_argument("--moving-edge-ref", action="store_true",
+                    help="the rotating windows with the edge reference (float engine)")
     ap.add_argument("--list", action="store_true", help="print every failed window")
     args = ap.parse_args(argv)
     params = PROFILES[args.profile]
+    if args.moving_edge_ref:
+        params = params.replace(moving_edge_ref=True)
     seeds = args.seed or [101]
     quantum = profile_quantum_us(params) if params.has_modes else params.window_us
     for name in args.presets:
