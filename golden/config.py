@@ -35,7 +35,8 @@ from .params import FLOOR_COUNTS, MORPHOLOGIES, SCORES, AlgorithmParams, check_f
 from .types import Camera
 
 __all__ = [
-    "COEFF_NAMES", "TEST_NAMES", "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
+    "COEFF_NAMES", "TEST_NAMES", "EDGE_NAMES", "EDGE_U_FRAC", "EDGE_Q_SHIFT", "EDGE_LEVELS",
+    "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
     "ECP5_EBR_BITS", "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "RK3_SPAN_US", "default_warp_order",
     "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig", "morphology_stages",
 ]
@@ -44,6 +45,19 @@ __all__ = [
 COEFF_NAMES = ("a", "b", "c", "d", "p", "q")
 #: The per-window time test's fields of :class:`WindowCoeffs` (``per_window_test``).
 TEST_NAMES = ("two_sided", "floor", "clip_left", "clip_right", "clip_top", "clip_bottom")
+#: The edge reference's fields of :class:`WindowCoeffs` (``PipelineConfig.edge_ref``): the
+#: window's switch, then per border (left, right, top, bottom) ``q0`` and ``dq`` of its exit
+#: slope ``q(a) = max(0, q0 + dq * a) >> EDGE_Q_SHIFT`` along the border (docs/fixed-point.md,
+#: "The edge reference").
+EDGE_NAMES = ("edge_ref",) + tuple(f"edge_{s}_{k}" for s in ("left", "right", "top", "bottom")
+                                   for k in ("q0", "dq"))
+#: Fraction bits of the view fraction ``u`` (and of the slopes ``q``).
+EDGE_U_FRAC = 12
+#: Extra fraction bits of ``q0`` and ``dq`` (a slope changes by a fraction of a ``u`` step a
+#: row).
+EDGE_Q_SHIFT = 8
+#: The deficit ``1 - u`` is used in steps of ``1 / EDGE_LEVELS``.
+EDGE_LEVELS = 16
 #: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3), 4 the
 #: classic fourth order (RK4).
 WARP_ORDERS = (1, 2, 3, 4)
@@ -278,7 +292,12 @@ class WindowCoeffs:
     per-count thresholds, ``PipelineConfig.floor_table``) and the view clip's margins
     ``clip_left``, ``clip_right`` (accumulator columns, each in ``[0, acc_width]``),
     ``clip_top``, ``clip_bottom`` (rows, ``[0, acc_height]``): the time test passes nothing
-    in them (all 0 elsewhere). :meth:`PipelineConfig.check_coeffs` validates them."""
+    in them (all 0 elsewhere). On a configuration with ``edge_ref`` also the window's edge
+    reference (:data:`EDGE_NAMES`: ``edge_ref`` 0/1 and each border's exit slope ``q0`` in
+    ``[0, 2**21)``, ``dq`` in ``[-2**21, 2**21)``): with it the pixels outside the clip are
+    tested against their own view interval instead of passing nothing
+    (:meth:`evcollide.golden.model.Scanner.score`). :meth:`PipelineConfig.check_coeffs`
+    validates them."""
 
     a: int = 0
     b: int = 0
@@ -295,6 +314,15 @@ class WindowCoeffs:
     clip_right: int = 0
     clip_top: int = 0
     clip_bottom: int = 0
+    edge_ref: int = 0
+    edge_left_q0: int = 0
+    edge_left_dq: int = 0
+    edge_right_q0: int = 0
+    edge_right_dq: int = 0
+    edge_top_q0: int = 0
+    edge_top_dq: int = 0
+    edge_bottom_q0: int = 0
+    edge_bottom_dq: int = 0
 
     def __post_init__(self):
         for f in fields(self):
@@ -332,7 +360,9 @@ class PipelineConfig:
     ``per_window_test`` (each window's coefficients carry its time test: ``two_sided``,
     ``floor`` and the view clip's margins, :class:`WindowCoeffs`) and ``floor_z`` (the
     significance floor's z, 0: none; the thresholds of pixels of 1..``FLOOR_COUNTS`` events,
-    :attr:`floor_table`, are constants of the hardware).
+    :attr:`floor_table`, are constants of the hardware); ``edge_ref`` (each window's
+    coefficients may carry the edge reference, :data:`EDGE_NAMES`; the golden model
+    implements it, the RTL not yet).
     """
 
     width: int
@@ -358,6 +388,7 @@ class PipelineConfig:
     per_window_rank: bool = False
     per_window_test: bool = False
     floor_z: float = 0.0
+    edge_ref: bool = False
 
     def __post_init__(self):
         _set = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -395,6 +426,13 @@ class PipelineConfig:
         _set("floor_z", check_floor_z("floor_z", self.floor_z))
         if self.floor_z and not self.per_window_test:
             raise ValueError("floor_z needs per_window_test (the floor is chosen per window)")
+        if not isinstance(self.edge_ref, bool):
+            raise ValueError(f"edge_ref must be a bool, not {self.edge_ref!r}")
+        if self.edge_ref and not self.per_window_test:
+            raise ValueError("edge_ref needs per_window_test (it tests the view clip's strip)")
+        if self.edge_ref and self.warp_origin_us:
+            raise ValueError("edge_ref needs warp_origin_us 0 (the scene at every warped "
+                             "pixel is in view at the window start)")
         W, T = self.window_us, self.time_bits
         if self.window_min_us is None:
             _set("window_min_us", W)
@@ -506,9 +544,6 @@ class PipelineConfig:
             kw["per_window_rank"] = True   # and per-window erosion ranks
         modes = (params.for_mode(False), params.for_mode(True)) if params.has_modes \
             else (params,)
-        if any(m.edge_ref for m in modes):
-            raise ValueError("the edge reference (edge_ref, moving_edge_ref) is in the float "
-                             "reference only: the golden model and the RTL do not implement it")
         if any(m.two_sided or m.floor_z or m.clip_view for m in modes):
             kw["per_window_test"] = True   # and per-window time tests
             zs = {float(m.floor_z) for m in modes if m.floor_z}
@@ -516,6 +551,8 @@ class PipelineConfig:
                 raise ValueError(f"the two modes' floor_z must be one value (the hardware's "
                                  f"table), not {sorted(zs)}")
             kw["floor_z"] = zs.pop() if zs else 0.0
+            if any(m.edge_ref for m in modes):
+                kw["edge_ref"] = True      # and the edge reference (golden model only)
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)
@@ -797,6 +834,20 @@ class PipelineConfig:
                            ("clip_top", self.acc_height), ("clip_bottom", self.acc_height)):
                 if not 0 <= test[n] <= top:
                     raise ValueError(f"{n} must be in [0, {top}], not {test[n]!r}")
+        edge = {n: getattr(coeffs, n) for n in EDGE_NAMES}
+        if not self.edge_ref:
+            for n, v in edge.items():
+                if v:
+                    raise ValueError(f"{n} must be 0 (this configuration has no edge "
+                                     f"reference), not {v!r}")
+        else:
+            if edge["edge_ref"] not in (0, 1):
+                raise ValueError(f"edge_ref must be 0 or 1, not {edge['edge_ref']!r}")
+            for n, v in edge.items():
+                if n.endswith("_q0") and not 0 <= v < 1 << 21:
+                    raise ValueError(f"{n} must be in [0, 2**21), not {v!r}")
+                if n.endswith("_dq") and not -(1 << 21) <= v < 1 << 21:
+                    raise ValueError(f"{n} must be in [-2**21, 2**21), not {v!r}")
         w = coeffs.window_us
         if w and not self.window_min_us <= w <= self.window_us:
             what = (f"in [{self.window_min_us}, {self.window_us}]" if self.variable_windows

@@ -35,7 +35,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from .config import _STAGES, COEFF_NAMES, PipelineConfig, WindowCoeffs
+from .config import (_STAGES, COEFF_NAMES, EDGE_LEVELS, EDGE_Q_SHIFT, EDGE_U_FRAC, PipelineConfig,
+                     WindowCoeffs)
 from .morphology import check_rank, dilate4x4, rank_erode4x4, support3x3
 from .params import FLOOR_COUNTS
 from .types import EVENT_DTYPE
@@ -624,11 +625,22 @@ class MeanUnit:
         thr = int(coeffs.thr_fx)
         table = cfg.floor_table if coeffs.floor else (thr,) * FLOOR_COUNTS
         thrs = tuple(max(thr, int(f)) for f in table) + (thr,)
+        edge = None
+        if cfg.edge_ref and coeffs.edge_ref:
+            half = 1 << (cfg.time_bits + cfg.frac_bits - 1)
+            sides = ("left", "right", "top", "bottom")
+            edge = EdgeTest(
+                q0=tuple(int(getattr(coeffs, f"edge_{s}_q0")) for s in sides),
+                dq=tuple(int(getattr(coeffs, f"edge_{s}_dq")) for s in sides),
+                hi=tuple(int(mean_fx) + t for t in thrs),
+                lo=tuple(int(mean_fx) - t for t in thrs),
+                d_hi=tuple(half + t for t in thrs), d_lo=tuple(half - t for t in thrs))
         return TimeTest(k_hi=tuple(self._clamp(int(mean_fx) + t) for t in thrs),
                         k_lo=tuple(self._clamp(int(mean_fx) - t) for t in thrs)
                         if coeffs.two_sided else None,
                         clip=(int(coeffs.clip_left), int(coeffs.clip_right),
-                              int(coeffs.clip_top), int(coeffs.clip_bottom)))
+                              int(coeffs.clip_top), int(coeffs.clip_bottom)),
+                        edge=edge)
 
 
 @dataclass(frozen=True)
@@ -642,6 +654,24 @@ class TimeTest:
     k_hi: tuple[int, ...]
     k_lo: tuple[int, ...] | None
     clip: tuple[int, int, int, int]
+    edge: "EdgeTest | None" = None
+
+
+@dataclass(frozen=True)
+class EdgeTest:
+    """A window's edge reference (:meth:`MeanUnit.time_test` with ``coeffs.edge_ref``): per
+    border (left, right, top, bottom) the exit slope's ``q0`` and ``dq``
+    (:data:`~evcollide.golden.config.EDGE_NAMES`), and per count class (as ``TimeTest.k_hi``)
+    the unclamped ``mean + thr_c`` (``hi``), ``mean - thr_c`` (``lo``) and the spans ``half
+    + thr_c`` (``d_hi``), ``half - thr_c`` (``d_lo``), ``half`` being half the window (``2**(T
+    + F - 1)``)."""
+
+    q0: tuple[int, int, int, int]
+    dq: tuple[int, int, int, int]
+    hi: tuple[int, ...]
+    lo: tuple[int, ...]
+    d_hi: tuple[int, ...]
+    d_lo: tuple[int, ...]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -695,8 +725,13 @@ class Scanner:
             if left or right or top or bottom:
                 width = count.shape[-1]
                 col, row = nz % width, nz // width
-                t_ok &= ((col >= left) & (col < width - right)
-                         & (row >= top) & (row < count.shape[0] - bottom))
+                inside = ((col >= left) & (col < width - right)
+                          & (row >= top) & (row < count.shape[0] - bottom))
+                t_ok &= inside
+                if test.edge is not None:
+                    out = np.flatnonzero(~inside)
+                    t_ok[out] = self._edge_ok(test, col[out], row[out], c[out], tsh[out],
+                                              sel[out], count.shape)
         if mode != "time":
             c_ok = c >= cfg.count_min
         if mode == "time":
@@ -710,6 +745,51 @@ class Scanner:
         out = np.zeros(count.shape, dtype=bool)
         out.ravel()[nz[ok]] = True
         return out
+
+    def edge_level(self, edge: "EdgeTest", col, row, shape) -> tuple[np.ndarray, np.ndarray]:
+        """The edge reference's ``(level, testable)`` of pixels at ``col``, ``row`` (arrays)
+        of an ``shape`` (rows, columns) image: per border ``s`` with the pixel's distance
+        ``d_s`` from it (left: the column, right: ``width - 1 -`` it; top, bottom: rows) and
+        its place ``a_s`` along it (the row for left and right, the column for top and
+        bottom), the slope ``q_s = max(0, q0_s + dq_s * a_s) >> EDGE_Q_SHIFT`` and, where it
+        is above 0, ``u_s = (2 b d_s + 1) * q_s`` (``EDGE_U_FRAC`` fraction bits: the scene
+        there leaves the view after that fraction of the window); ``u`` the least of them and
+        of ``1``; ``testable``: ``u >= 1/2``; ``level = (1 - u) * EDGE_LEVELS``, rounded down
+        (0..``EDGE_LEVELS // 2`` where testable)."""
+        height, width = shape
+        b = self.config.binning
+        one = 1 << EDGE_U_FRAC
+        col = np.asarray(col, dtype=np.int64)
+        row = np.asarray(row, dtype=np.int64)
+        u = np.full(col.shape, one, dtype=np.int64)
+        for k, (d, a) in enumerate(((col, row), (width - 1 - col, row),
+                                    (row, col), (height - 1 - row, col))):
+            q = np.maximum(edge.q0[k] + edge.dq[k] * a, 0) >> EDGE_Q_SHIFT
+            us = (2 * b * d + 1) * q
+            u = np.where(q > 0, np.minimum(u, us), u)
+        level = (one - u) >> (EDGE_U_FRAC - EDGE_LEVELS.bit_length() + 1)
+        return level, u >= one // 2
+
+    def _edge_ok(self, test: "TimeTest", col, row, c, tsh, sel, shape) -> np.ndarray:
+        """The time test of pixels outside the clip with the edge reference: with the
+        pixel's ``level`` L (:meth:`edge_level`), ``K'_hi = clamp(hi - ((L * d_hi) >> 4))``
+        and ``K'_lo = clamp(lo - ((L * d_lo) >> 4))`` of its count class (``>> 4``: levels of
+        1/16); it passes where testable and ``(tsum << F) > c * K'_hi`` or, two-sided, ``<
+        c * K'_lo``."""
+        e = test.edge
+        level, testable = self.edge_level(e, col, row, shape)
+        shift = EDGE_LEVELS.bit_length() - 1
+        cfg = self.config
+
+        def k_of(base, span):
+            k = np.asarray(base, dtype=np.int64)[sel] - (
+                (level * np.asarray(span, dtype=np.int64)[sel]) >> shift)
+            return np.clip(k, cfg.k_min, cfg.k_max).astype(tsh.dtype)
+
+        ok = tsh > c * k_of(e.hi, e.d_hi)
+        if test.k_lo is not None:
+            ok |= tsh < c * k_of(e.lo, e.d_lo)
+        return ok & testable
 
     def scan(self, accumulator: Accumulator, bank: int, k_fx: int,
              test: TimeTest | None = None):

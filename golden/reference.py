@@ -47,7 +47,7 @@ from .types import EVENT_DTYPE, Camera
 from .warp import warp_none, warp_pinhole, warp_seed
 
 __all__ = ["WindowImages", "process_window", "warp_window", "view_margins", "clip_mask",
-           "view_fraction"]
+           "view_fraction", "edge_slopes"]
 
 # Above this, the exact int64 form of the time test could overflow: fall back to float64.
 _INT_LIMIT = 2 ** 62
@@ -259,6 +259,47 @@ def view_fraction(t_start_us: int, window_us: int, omega_cam, camera: Camera,
     t_out = boundary(ref, last) if ref < last else np.full(idx.size, last)
     t_in = boundary(ref, 0.0) if ref > 0 else np.zeros(idx.size)
     return t_in, t_out
+
+
+def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
+                warp: str = "pinhole") -> dict:
+    """The hardware's edge reference of a window (``WindowCoeffs`` fields
+    ``edge_{left,right,top,bottom}_{q0,dq}``, :data:`evcollide.golden.config.EDGE_NAMES`),
+    computed by the host as it computes the clip's margins. Per border, the scene at the
+    border's two end pixels moves ``D`` pixels towards the border over the window (the warp
+    inverted at the window's last microsecond, :func:`_unwarp`); its exit slope there is
+    ``q = 1 / (2 D)`` (0 where it moves inwards: it never leaves), so a pixel ``d`` pixels
+    from the border leaves after ``u = (2 d + 1) q`` of the window. ``q`` is taken linear
+    along the border between the two ends (the pinhole flow is smooth along a border), and
+    given as ``q0`` (at the border's first grid row or column) and ``dq`` (its change per
+    grid step) with ``EDGE_U_FRAC + EDGE_Q_SHIFT`` fraction bits. The warp reference must be
+    the window start (every warped pixel is in view then); the float reference computes
+    each pixel's exact interval instead (:func:`view_fraction`)."""
+    from .config import EDGE_Q_SHIFT, EDGE_U_FRAC
+    w, h, b = int(camera.width), int(camera.height), int(params.binning)
+    scale = float(1 << (EDGE_U_FRAC + EDGE_Q_SHIFT))
+    top = (1 << 21) - 1
+    omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
+    last = np.full(2, float(int(window_us) - 1))
+    out = {}
+    for side in ("left", "right", "top", "bottom"):
+        n = h if side in ("left", "right") else w
+        along = np.array([0.0, n - 1.0])
+        if side in ("left", "right"):
+            px = np.full(2, 0.0 if side == "left" else w - 1.0)
+            py = along
+        else:
+            px = along
+            py = np.full(2, 0.0 if side == "top" else h - 1.0)
+        rx, ry = _unwarp(px, py, last, 0, omega, camera, warp, 0, None, 0, None)
+        move = {"left": px - rx, "right": rx - px, "top": py - ry, "bottom": ry - py}[side]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = np.where(np.isfinite(move) & (move > 0), 0.5 / np.maximum(move, 1e-12), 0.0)
+        q = np.minimum(q, top / scale)
+        step = (q[1] - q[0]) * b / max(n - 1.0, 1.0)
+        out[f"edge_{side}_q0"] = int(min(max(round(q[0] * scale), 0), top))
+        out[f"edge_{side}_dq"] = int(min(max(round(step * scale), -top - 1), top))
+    return out
 
 
 def clip_mask(shape: tuple[int, int], margins: tuple[int, int, int, int]) -> np.ndarray:

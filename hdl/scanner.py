@@ -65,7 +65,7 @@ from evcollide.golden.params import FLOOR_COUNTS
 
 from .accumulator import ScanPort
 from .bank import BANK_LATENCY
-from .checks import reject
+from .checks import EDGE_REF_MISSING, reject
 from .dsp import check_mult_primitive, registered_product
 from .layouts import ScoreMode, layouts
 from .streams import StreamFIFO
@@ -88,6 +88,8 @@ class Scanner(wiring.Component):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"Scanner config must be a PipelineConfig, "
                                          f"not {config!r}"))
+        if config.edge_ref:
+            raise reject(self, ValueError(EDGE_REF_MISSING))
         self._mult = check_mult_primitive(self, mult_primitive)
         self._config = config
         self._lay = layouts(config, t_bits)

@@ -157,9 +157,14 @@ def window_coeffs(config: PipelineConfig, params: AlgorithmParams, camera: Camer
         if params.floor_z and float(params.floor_z) != config.floor_z:
             raise ValueError(f"the window's floor_z {params.floor_z} is not the "
                              f"configuration's {config.floor_z}")
+        edge = {}
+        if config.edge_ref and params.edge_ref:
+            from evcollide.golden.reference import edge_slopes
+            edge = {"edge_ref": 1, **edge_slopes(int(params.window_us), w, camera, params, warp)}
         c = config.check_coeffs(replace(
             c, two_sided=int(bool(params.two_sided)), floor=int(bool(params.floor_z)),
-            clip_left=clip[0], clip_right=clip[1], clip_top=clip[2], clip_bottom=clip[3]))
+            clip_left=clip[0], clip_right=clip[1], clip_top=clip[2], clip_bottom=clip[3],
+            **edge))
     return c
 
 

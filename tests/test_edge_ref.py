@@ -1,5 +1,7 @@
-"""The edge reference (``AlgorithmParams.edge_ref``; float reference only): the view interval
-of each pixel and the time test it gives the strip outside the view clip."""
+"""The edge reference (``AlgorithmParams.edge_ref``): the float reference's view interval of
+each pixel and the time test it gives the strip outside the view clip; the golden model's
+integer form (exit slopes per border from the host, the deficit in sixteenths); the RTL's
+refusal (it does not implement it yet)."""
 
 from __future__ import annotations
 
@@ -9,10 +11,13 @@ import sys
 import numpy as np
 import pytest
 
-from evcollide.golden.config import PipelineConfig
+from evcollide.golden.config import EDGE_NAMES, EDGE_Q_SHIFT, EDGE_U_FRAC, PipelineConfig
+from evcollide.golden.model import EdgeTest, GoldenPipeline, Scanner
 from evcollide.golden.params import EDGE_REF_MIN, PROFILES, AlgorithmParams
-from evcollide.golden.reference import (_unwarp, clip_mask, process_window, view_fraction,
-                                        view_margins)
+from evcollide.golden.reference import (_unwarp, clip_mask, edge_slopes, process_window,
+                                        view_fraction, view_margins)
+from evcollide.host.cluster import cluster_mask
+from evcollide.host.coeffs import window_coeffs
 from evcollide.golden.types import Camera, make_events
 from evcollide.golden.warp import warp_pinhole
 
@@ -133,7 +138,7 @@ def test_without_a_strip_the_edge_reference_changes_nothing():
     assert (a.score_mask == b.score_mask).all() and (a.mask == b.mask).all()
 
 
-def test_params_and_engines():
+def test_params_and_configs():
     with pytest.raises(ValueError, match="edge_ref needs clip_view"):
         AlgorithmParams(edge_ref=True)
     with pytest.raises(ValueError, match="moving_edge_ref need"):
@@ -141,12 +146,124 @@ def test_params_and_engines():
     d = PROFILES["default"].replace(moving_edge_ref=True)
     assert d.for_mode(True).edge_ref and not d.for_mode(False).edge_ref
     assert not PROFILES["default"].moving_edge_ref
-    with pytest.raises(ValueError, match="float reference only"):
-        PipelineConfig.from_params(d, (240, 180))
+    cfg = PipelineConfig.from_params(d, DAVIS240)
+    assert cfg.edge_ref and cfg.per_window_test
+    assert not PipelineConfig.from_params(PROFILES["default"], (240, 180)).edge_ref
+    with pytest.raises(ValueError, match="edge_ref needs per_window_test"):
+        PipelineConfig(240, 180, edge_ref=True)
+    # the still windows' coefficients carry no edge reference, the rotating ones do
+    still = window_coeffs(cfg, d.for_mode(False), DAVIS240, np.zeros(3))
+    rot = window_coeffs(cfg, d.for_mode(True), DAVIS240, YAW)
+    assert not any(getattr(still, n) for n in EDGE_NAMES)
+    assert rot.edge_ref == 1 and rot.edge_left_q0 > 0 and rot.edge_right_q0 == 0
+    plain = PipelineConfig.from_params(PROFILES["default"], DAVIS240)
+    with pytest.raises(ValueError, match="edge_ref must be 0"):
+        plain.check_coeffs(rot)
+    with pytest.raises(ValueError, match="edge_left_q0 must be in"):
+        cfg.check_coeffs(window_coeffs(cfg, d.for_mode(True), DAVIS240, YAW).__class__(
+            edge_ref=1, edge_left_q0=-1))
+
+
+def test_rtl_refuses_the_edge_reference():
+    from evcollide.hdl.scanner import Scanner as RtlScanner
+    cfg = PipelineConfig.from_params(PROFILES["default"].replace(moving_edge_ref=True),
+                                     (240, 180))
+    with pytest.raises(ValueError, match="does not implement the edge reference"):
+        RtlScanner(cfg)
+
+
+def test_golden_edge_level_by_hand():
+    """Left border only, ``q = 1 / 20`` (the scene moves 10 px left over the window): a pixel
+    ``d`` columns in leaves after ``(2 d + 1) / 20`` of the window. Column 0: u 0.05, not
+    testable; column 7: u 0.747, level 4 (1 - u = 4.05 / 16); column 10 and on: u 1, level
+    0. Where ``dq`` takes the slope to 0 or below (rows >= 5 here) the border is not active."""
+    cfg = PipelineConfig.from_params(AlgorithmParams(window_us=W, threshold=0.15,
+                                                     clip_view=True, edge_ref=True), (240, 180))
+    q0 = round((1 << (EDGE_U_FRAC + EDGE_Q_SHIFT)) / 20)
+    e = EdgeTest(q0=(q0, 0, 0, 0), dq=(-q0 // 5, 0, 0, 0), hi=(0,) * 5, lo=(0,) * 5,
+                 d_hi=(0,) * 5, d_lo=(0,) * 5)
+    level, ok = Scanner(cfg).edge_level(e, np.array([0, 7, 10, 30, 7, 7]),
+                                        np.array([0, 0, 0, 0, 4, 5]), (180, 240))
+    q = q0 >> EDGE_Q_SHIFT
+    u7 = 15 * q
+    assert list(ok) == [False, True, True, True, False, True]
+    assert level[0] == ((1 << EDGE_U_FRAC) - q) >> 8
+    assert level[1] == ((1 << EDGE_U_FRAC) - u7) >> 8 == 4
+    assert level[2] == level[3] == 0 and level[5] == 0
+
+
+def test_edge_slopes_against_the_view_interval():
+    """The host's slopes give each strip pixel's exit within a few hundredths of the window of
+    the float reference's exact interval, along the border (away from its corners, where the
+    scene leaves by the top or bottom first: those borders' slopes)."""
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W)
+    e = edge_slopes(W, YAW, cam, p)
+    assert e["edge_left_q0"] > 0 and e["edge_right_q0"] == 0
+    rows = np.arange(10, 171, 10)
+    for col in (2, 5, 8):
+        pix = rows * 240 + col
+        _, t_out = view_fraction(0, W, YAW, cam, p, pixels=pix)
+        q = np.maximum(e["edge_left_q0"] + e["edge_left_dq"] * rows, 0) >> EDGE_Q_SHIFT
+        u = (2 * col + 1) * q / float(1 << EDGE_U_FRAC)
+        assert np.abs(u - (t_out + 1) / W).max() < 0.05, (col, u, (t_out + 1) / W)
+
+
+def test_golden_strip_pixels_as_the_float_reference():
+    """The window of test_strip_pixels_are_tested_against_their_view_interval in the golden
+    model: the same pixels pass (A, and B two-sided), C and the strip's background do not."""
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W)
+    left = view_margins(0, W, YAW, cam, p)[0]
+    t_in, t_out = view_fraction(0, W, YAW, cam, p, pixels=np.array([60 * 240 + c
+                                                                     for c in range(left)]))
+    u = (t_out - t_in + 1) / W
+    ca = int(np.flatnonzero(u > 0.7)[0])
+    cc = int(np.flatnonzero(u < EDGE_REF_MIN - 0.05)[-1])
+    spread = np.linspace(0.02, 0.98, 8)
+    scene = {(x, y): spread for y in range(20, 160, 7) for x in range(0, 240, 3)}
+    scene.update({(ca, 60): np.linspace(0.8, 0.97, 6), (ca, 70): np.linspace(0.03, 0.2, 6),
+                  (cc, 80): np.linspace(0.8, 0.97, 6)})
+    ev = _window(cam, scene)
+    params = AlgorithmParams(window_us=W, threshold=0.15, morphology="none", two_sided=True,
+                             floor_z=1.0, clip_view=True, edge_ref=True)
+    cfg = PipelineConfig.from_params(params, cam)
+    g = GoldenPipeline(cfg).process_window(ev, 0, 0, window_coeffs(cfg, params, cam, YAW))
+    f = process_window(ev, 0, YAW, cam, params)
+    assert g.score_mask[60, ca] and g.score_mask[70, ca] and not g.score_mask[80, cc]
+    keep = clip_mask((180, 240), view_margins(0, W, YAW, cam, params))
+    strip = ~keep
+    assert (g.score_mask[strip] == f.score_mask[strip]).mean() > 0.999
+    strip[60, ca] = strip[70, ca] = False
+    assert not g.score_mask[strip].any()
+
+
+def test_golden_detections_as_the_float_reference():
+    """Rotating windows of random rates up to 10 rad/s with two late discs (the golden
+    model's test of test_golden_reference): with the edge reference the golden model's
+    detections equal the float reference's in at least 90 % of the windows."""
+    from test_golden_reference import boxes, random_omega, synth_window
+    cam = DAVIS240
+    params = AlgorithmParams(window_us=W, threshold=0.15, erode_rank=12, support=1, eps=20.0,
+                             two_sided=True, floor_z=1.0, clip_view=True, edge_ref=True)
+    cfg = PipelineConfig.from_params(params, cam)
+    gp = GoldenPipeline(cfg)
+    rng = np.random.default_rng(22)
+    same, found, windows = 0, 0, 30
+    for k in range(windows):
+        om = random_omega(rng, 10.0)
+        t0 = W * k
+        ev = synth_window(rng, cam, om, t0, W, 3000, 3.0)
+        g = gp.process_window(ev, k, t0, window_coeffs(cfg, params, cam, om))
+        f = process_window(ev, t0, om, cam, params)
+        same += boxes(cluster_mask(g.mask)) == boxes(cluster_mask(f.mask))
+        found += len(cluster_mask(f.mask)) > 0
+    assert found >= windows // 3 and same >= 0.9 * windows, (same, found)
 
 
 @pytest.mark.parametrize("extra, needle", [
-    (["--engine", "golden"], "float reference only"),
+    (["--engine", "rtl"], "does not implement the edge reference"),
+    (["--engine", "golden", "--duration", "0.02"], None),
     (["--no-moving-clip-view"], "--moving-edge-ref"),
     (["--profile", "still"], "--moving-edge-ref"),
 ])
@@ -154,5 +271,8 @@ def test_cli_refuses_what_has_no_edge_reference(extra, needle):
     r = subprocess.run([sys.executable, "-m", "evcollide.host.cli", "evaluate", "--preset",
                         "dynamic_1", "--duration", "0.05", "--moving-edge-ref", *extra],
                        capture_output=True, text=True)
+    if needle is None:   # the golden engine runs it
+        assert r.returncode == 0 and "Total" in r.stdout, r.stderr
+        return
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
