@@ -35,7 +35,7 @@ from .params import FLOOR_COUNTS, MORPHOLOGIES, SCORES, AlgorithmParams, check_f
 from .types import Camera
 
 __all__ = [
-    "COEFF_NAMES", "TEST_NAMES", "EDGE_NAMES", "EDGE_U_FRAC", "EDGE_Q_SHIFT", "EDGE_LEVELS",
+    "COEFF_NAMES", "TEST_NAMES", "EDGE_NAMES", "EDGE_D_FRAC", "EDGE_D_SHIFT", "EDGE_LEVELS",
     "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
     "ECP5_EBR_BITS", "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "RK3_SPAN_US", "default_warp_order",
     "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig", "morphology_stages",
@@ -46,16 +46,17 @@ COEFF_NAMES = ("a", "b", "c", "d", "p", "q")
 #: The per-window time test's fields of :class:`WindowCoeffs` (``per_window_test``).
 TEST_NAMES = ("two_sided", "floor", "clip_left", "clip_right", "clip_top", "clip_bottom")
 #: The edge reference's fields of :class:`WindowCoeffs` (``PipelineConfig.edge_ref``): the
-#: window's switch, then per border (left, right, top, bottom) ``q0`` and ``dq`` of its exit
-#: slope ``q(a) = max(0, q0 + dq * a) >> EDGE_Q_SHIFT`` along the border (docs/fixed-point.md,
-#: "The edge reference").
+#: window's switch, then per border (left, right, top, bottom) ``d0`` and ``dd`` of the
+#: scene's displacement towards it over the window, ``D(a) = (d0 + dd * a) >> EDGE_D_SHIFT``
+#: pixels with ``EDGE_D_FRAC`` fraction bits at the place ``a`` along the border
+#: (docs/fixed-point.md, "The edge reference").
 EDGE_NAMES = ("edge_ref",) + tuple(f"edge_{s}_{k}" for s in ("left", "right", "top", "bottom")
-                                   for k in ("q0", "dq"))
-#: Fraction bits of the view fraction ``u`` (and of the slopes ``q``).
-EDGE_U_FRAC = 12
-#: Extra fraction bits of ``q0`` and ``dq`` (a slope changes by a fraction of a ``u`` step a
-#: row).
-EDGE_Q_SHIFT = 8
+                                   for k in ("d0", "dd"))
+#: Fraction bits of the displacement ``D``.
+EDGE_D_FRAC = 8
+#: Extra fraction bits of ``d0`` and ``dd`` (the displacement changes by a small fraction of
+#: a pixel a row).
+EDGE_D_SHIFT = 10
 #: The deficit ``1 - u`` is used in steps of ``1 / EDGE_LEVELS``.
 EDGE_LEVELS = 16
 #: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3), 4 the
@@ -293,8 +294,8 @@ class WindowCoeffs:
     ``clip_left``, ``clip_right`` (accumulator columns, each in ``[0, acc_width]``),
     ``clip_top``, ``clip_bottom`` (rows, ``[0, acc_height]``): the time test passes nothing
     in them (all 0 elsewhere). On a configuration with ``edge_ref`` also the window's edge
-    reference (:data:`EDGE_NAMES`: ``edge_ref`` 0/1 and each border's exit slope ``q0`` in
-    ``[0, 2**21)``, ``dq`` in ``[-2**21, 2**21)``): with it the pixels outside the clip are
+    reference (:data:`EDGE_NAMES`: ``edge_ref`` 0/1 and each border's displacement ``d0``,
+    ``dd``, signed, in ``[-2**25, 2**25)``): with it the pixels outside the clip are
     tested against their own view interval instead of passing nothing
     (:meth:`evcollide.golden.model.Scanner.score`). :meth:`PipelineConfig.check_coeffs`
     validates them."""
@@ -315,14 +316,14 @@ class WindowCoeffs:
     clip_top: int = 0
     clip_bottom: int = 0
     edge_ref: int = 0
-    edge_left_q0: int = 0
-    edge_left_dq: int = 0
-    edge_right_q0: int = 0
-    edge_right_dq: int = 0
-    edge_top_q0: int = 0
-    edge_top_dq: int = 0
-    edge_bottom_q0: int = 0
-    edge_bottom_dq: int = 0
+    edge_left_d0: int = 0
+    edge_left_dd: int = 0
+    edge_right_d0: int = 0
+    edge_right_dd: int = 0
+    edge_top_d0: int = 0
+    edge_top_dd: int = 0
+    edge_bottom_d0: int = 0
+    edge_bottom_dd: int = 0
 
     def __post_init__(self):
         for f in fields(self):
@@ -844,10 +845,8 @@ class PipelineConfig:
             if edge["edge_ref"] not in (0, 1):
                 raise ValueError(f"edge_ref must be 0 or 1, not {edge['edge_ref']!r}")
             for n, v in edge.items():
-                if n.endswith("_q0") and not 0 <= v < 1 << 21:
-                    raise ValueError(f"{n} must be in [0, 2**21), not {v!r}")
-                if n.endswith("_dq") and not -(1 << 21) <= v < 1 << 21:
-                    raise ValueError(f"{n} must be in [-2**21, 2**21), not {v!r}")
+                if n != "edge_ref" and not -(1 << 25) <= v < 1 << 25:
+                    raise ValueError(f"{n} must be in [-2**25, 2**25), not {v!r}")
         w = coeffs.window_us
         if w and not self.window_min_us <= w <= self.window_us:
             what = (f"in [{self.window_min_us}, {self.window_us}]" if self.variable_windows

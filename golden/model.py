@@ -35,7 +35,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from .config import (_STAGES, COEFF_NAMES, EDGE_LEVELS, EDGE_Q_SHIFT, EDGE_U_FRAC, PipelineConfig,
+from .config import (_STAGES, COEFF_NAMES, EDGE_D_FRAC, EDGE_D_SHIFT, EDGE_LEVELS, PipelineConfig,
                      WindowCoeffs)
 from .morphology import check_rank, dilate4x4, rank_erode4x4, support3x3
 from .params import FLOOR_COUNTS
@@ -630,8 +630,8 @@ class MeanUnit:
             half = 1 << (cfg.time_bits + cfg.frac_bits - 1)
             sides = ("left", "right", "top", "bottom")
             edge = EdgeTest(
-                q0=tuple(int(getattr(coeffs, f"edge_{s}_q0")) for s in sides),
-                dq=tuple(int(getattr(coeffs, f"edge_{s}_dq")) for s in sides),
+                d0=tuple(int(getattr(coeffs, f"edge_{s}_d0")) for s in sides),
+                dd=tuple(int(getattr(coeffs, f"edge_{s}_dd")) for s in sides),
                 hi=tuple(int(mean_fx) + t for t in thrs),
                 lo=tuple(int(mean_fx) - t for t in thrs),
                 d_hi=tuple(half + t for t in thrs), d_lo=tuple(half - t for t in thrs))
@@ -660,14 +660,14 @@ class TimeTest:
 @dataclass(frozen=True)
 class EdgeTest:
     """A window's edge reference (:meth:`MeanUnit.time_test` with ``coeffs.edge_ref``): per
-    border (left, right, top, bottom) the exit slope's ``q0`` and ``dq``
+    border (left, right, top, bottom) the displacement's ``d0`` and ``dd``
     (:data:`~evcollide.golden.config.EDGE_NAMES`), and per count class (as ``TimeTest.k_hi``)
     the unclamped ``mean + thr_c`` (``hi``), ``mean - thr_c`` (``lo``) and the spans ``half
     + thr_c`` (``d_hi``), ``half - thr_c`` (``d_lo``), ``half`` being half the window (``2**(T
     + F - 1)``)."""
 
-    q0: tuple[int, int, int, int]
-    dq: tuple[int, int, int, int]
+    d0: tuple[int, int, int, int]
+    dd: tuple[int, int, int, int]
     hi: tuple[int, ...]
     lo: tuple[int, ...]
     d_hi: tuple[int, ...]
@@ -748,27 +748,33 @@ class Scanner:
 
     def edge_level(self, edge: "EdgeTest", col, row, shape) -> tuple[np.ndarray, np.ndarray]:
         """The edge reference's ``(level, testable)`` of pixels at ``col``, ``row`` (arrays)
-        of an ``shape`` (rows, columns) image: per border ``s`` with the pixel's distance
-        ``d_s`` from it (left: the column, right: ``width - 1 -`` it; top, bottom: rows) and
-        its place ``a_s`` along it (the row for left and right, the column for top and
-        bottom), the slope ``q_s = max(0, q0_s + dq_s * a_s) >> EDGE_Q_SHIFT`` and, where it
-        is above 0, ``u_s = (2 b d_s + 1) * q_s`` (``EDGE_U_FRAC`` fraction bits: the scene
-        there leaves the view after that fraction of the window); ``u`` the least of them and
-        of ``1``; ``testable``: ``u >= 1/2``; ``level = (1 - u) * EDGE_LEVELS``, rounded down
-        (0..``EDGE_LEVELS // 2`` where testable)."""
+        of an ``shape`` (rows, columns) image. Per border ``s``, with the pixel's distance
+        ``d`` from it (left: the column, right: ``width - 1 -`` it; top, bottom: rows) and its
+        place ``a`` along it (the row for left and right, the column for top and bottom):
+        the scene's displacement towards the border over the window, ``D = (d0 + dd * a) >>
+        EDGE_D_SHIFT`` (``EDGE_D_FRAC`` fraction bits), and ``N = (2 b d + 1) <<
+        EDGE_D_FRAC`` (twice the distance of the pixel's centre in the same units). A border
+        with ``D > 0`` and ``N < 2 D`` is left after ``u = N / (2 D)`` of the window: the pixel
+        is testable where ``N >= D`` (``u >= 1/2``) and its level is ``floor(16 (1 - u)) = 16
+        - ceil(8 N / D)`` (0..8). Over the borders: testable where every border is, and the
+        largest level (the earliest exit). Elsewhere level 0 (in view all window)."""
         height, width = shape
         b = self.config.binning
-        one = 1 << EDGE_U_FRAC
         col = np.asarray(col, dtype=np.int64)
         row = np.asarray(row, dtype=np.int64)
-        u = np.full(col.shape, one, dtype=np.int64)
+        level = np.zeros(col.shape, dtype=np.int64)
+        testable = np.ones(col.shape, dtype=bool)
+        top = EDGE_LEVELS // 2
         for k, (d, a) in enumerate(((col, row), (width - 1 - col, row),
                                     (row, col), (height - 1 - row, col))):
-            q = np.maximum(edge.q0[k] + edge.dq[k] * a, 0) >> EDGE_Q_SHIFT
-            us = (2 * b * d + 1) * q
-            u = np.where(q > 0, np.minimum(u, us), u)
-        level = (one - u) >> (EDGE_U_FRAC - EDGE_LEVELS.bit_length() + 1)
-        return level, u >= one // 2
+            disp = (edge.d0[k] + edge.dd[k] * a) >> EDGE_D_SHIFT
+            n = (2 * b * d + 1) << EDGE_D_FRAC
+            leaves = (disp > 0) & (n < 2 * disp)
+            safe = np.maximum(disp, 1)
+            lv = EDGE_LEVELS - (top * n + safe - 1) // safe
+            level = np.where(leaves, np.maximum(level, lv), level)
+            testable &= ~leaves | (n >= disp)
+        return np.where(testable, level, 0), testable
 
     def _edge_ok(self, test: "TimeTest", col, row, c, tsh, sel, shape) -> np.ndarray:
         """The time test of pixels outside the clip with the edge reference: with the

@@ -10,6 +10,8 @@ floating point, the golden model and the RTL in fixed point). Profiles:
   implemented by the golden model and the RTL. ``modes`` is its earlier name (session 10).
 * ``still``: the default of sessions 2-10, a still-camera detector whose ego-motion gate
   silences it while the camera rotates (the default's still mode, with a closing).
+* ``edge``: the default with the edge reference in its rotating windows (float reference and
+  golden model; not yet the RTL).
 * ``rotating``: the best single profile for a rotating camera (fast textured objects), with
   the same levers; it misses slow objects of a still camera.
   ``rotating_open``: its time-test-only variant, the base of the rank-erosion prototype.
@@ -370,6 +372,11 @@ PROFILES["default"] = PROFILES["modes"].replace(moving_two_sided=True, moving_fl
                                                 moving_clip_view=True)
 # Its name in session 13: the commands recorded with ``--profile strict`` run the default.
 PROFILES["strict"] = PROFILES["default"]
+# Session 17: the default with the edge reference in its rotating windows (the strip outside
+# the view clip tested against each pixel's own view interval; docs/evaluation.md, "The edge
+# reference": 90.6 -> 92.4 % detection area on the acceptance seeds). The float reference and
+# the golden model run it; the RTL does not yet, so it is not the default.
+PROFILES["edge"] = PROFILES["default"].replace(moving_edge_ref=True)
 
 
 def profile(name: str, **overrides) -> AlgorithmParams:

@@ -264,21 +264,23 @@ def view_fraction(t_start_us: int, window_us: int, omega_cam, camera: Camera,
 def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
                 warp: str = "pinhole") -> dict:
     """The hardware's edge reference of a window (``WindowCoeffs`` fields
-    ``edge_{left,right,top,bottom}_{q0,dq}``, :data:`evcollide.golden.config.EDGE_NAMES`),
-    computed by the host as it computes the clip's margins. Per border, the scene at the
-    border's two end pixels moves ``D`` pixels towards the border over the window (the warp
-    inverted at the window's last microsecond, :func:`_unwarp`); its exit slope there is
-    ``q = 1 / (2 D)`` (0 where it moves inwards: it never leaves), so a pixel ``d`` pixels
-    from the border leaves after ``u = (2 d + 1) q`` of the window. ``q`` is taken linear
-    along the border between the two ends (the pinhole flow is smooth along a border), and
-    given as ``q0`` (at the border's first grid row or column) and ``dq`` (its change per
-    grid step) with ``EDGE_U_FRAC + EDGE_Q_SHIFT`` fraction bits. The warp reference must be
-    the window start (every warped pixel is in view then); the float reference computes
-    each pixel's exact interval instead (:func:`view_fraction`)."""
-    from .config import EDGE_Q_SHIFT, EDGE_U_FRAC
+    ``edge_{left,right,top,bottom}_{d0,dd}``, :data:`evcollide.golden.config.EDGE_NAMES`),
+    computed by the host as it computes the clip's margins. Per border, ``D`` is how far in
+    from the border the scene lies that reaches it at the window's last microsecond: the warp
+    of the border's two end pixels at that time (as events are warped), measured from the
+    border (0 or less where the scene moves inwards). ``D`` is taken linear along the border
+    (the pinhole flow's component across a border is nearly linear along it), and
+    given as ``d0`` (at the border's first grid row or column) and ``dd`` (its change per grid
+    step) with ``EDGE_D_FRAC + EDGE_D_SHIFT`` fraction bits. A pixel ``d`` pixels from the
+    border then leaves after ``u = (d + 1/2) / D`` of the window, the line through the
+    border's exit at the start and the scene at ``D`` leaving at the end
+    (:meth:`evcollide.golden.model.Scanner.edge_level`). The warp reference must be the window
+    start (every warped pixel is in view then); the float reference computes each pixel's
+    exact interval instead (:func:`view_fraction`)."""
+    from .config import EDGE_D_FRAC, EDGE_D_SHIFT
     w, h, b = int(camera.width), int(camera.height), int(params.binning)
-    scale = float(1 << (EDGE_U_FRAC + EDGE_Q_SHIFT))
-    top = (1 << 21) - 1
+    scale = float(1 << (EDGE_D_FRAC + EDGE_D_SHIFT))
+    top = (1 << 25) - 1
     omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
     last = np.full(2, float(int(window_us) - 1))
     out = {}
@@ -291,14 +293,14 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
         else:
             px = along
             py = np.full(2, 0.0 if side == "top" else h - 1.0)
-        rx, ry = _unwarp(px, py, last, 0, omega, camera, warp, 0, None, 0, None)
-        move = {"left": px - rx, "right": rx - px, "top": py - ry, "bottom": ry - py}[side]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = np.where(np.isfinite(move) & (move > 0), 0.5 / np.maximum(move, 1e-12), 0.0)
-        q = np.minimum(q, top / scale)
-        step = (q[1] - q[0]) * b / max(n - 1.0, 1.0)
-        out[f"edge_{side}_q0"] = int(min(max(round(q[0] * scale), 0), top))
-        out[f"edge_{side}_dq"] = int(min(max(round(step * scale), -top - 1), top))
+        ev = np.zeros(2, dtype=EVENT_DTYPE)
+        ev["x"], ev["y"], ev["t"] = px.astype(np.int64), py.astype(np.int64), int(window_us) - 1
+        xw, yw = warp_window(ev, 0, omega, camera, warp)
+        move = {"left": xw - px, "right": px - xw, "top": yw - py, "bottom": py - yw}[side]
+        move = np.where(np.isfinite(move), move, 0.0)
+        step = (move[1] - move[0]) * b / max(n - 1.0, 1.0)
+        out[f"edge_{side}_d0"] = int(min(max(round(move[0] * scale), -top - 1), top))
+        out[f"edge_{side}_dd"] = int(min(max(round(step * scale), -top - 1), top))
     return out
 
 

@@ -1,6 +1,7 @@
 """The edge reference (``AlgorithmParams.edge_ref``): the float reference's view interval of
 each pixel and the time test it gives the strip outside the view clip; the golden model's
-integer form (exit slopes per border from the host, the deficit in sixteenths); the RTL's
+integer form (per border a displacement linear along it from the host, the deficit in
+sixteenths); the RTL's
 refusal (it does not implement it yet)."""
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from evcollide.golden.config import EDGE_NAMES, EDGE_Q_SHIFT, EDGE_U_FRAC, PipelineConfig
+from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT, EDGE_NAMES, PipelineConfig
 from evcollide.golden.model import EdgeTest, GoldenPipeline, Scanner
 from evcollide.golden.params import EDGE_REF_MIN, PROFILES, AlgorithmParams
 from evcollide.golden.reference import (_unwarp, clip_mask, edge_slopes, process_window,
@@ -155,13 +156,13 @@ def test_params_and_configs():
     still = window_coeffs(cfg, d.for_mode(False), DAVIS240, np.zeros(3))
     rot = window_coeffs(cfg, d.for_mode(True), DAVIS240, YAW)
     assert not any(getattr(still, n) for n in EDGE_NAMES)
-    assert rot.edge_ref == 1 and rot.edge_left_q0 > 0 and rot.edge_right_q0 == 0
+    assert rot.edge_ref == 1 and rot.edge_left_d0 > 0 and rot.edge_right_d0 < 0
     plain = PipelineConfig.from_params(PROFILES["default"], DAVIS240)
     with pytest.raises(ValueError, match="edge_ref must be 0"):
         plain.check_coeffs(rot)
-    with pytest.raises(ValueError, match="edge_left_q0 must be in"):
+    with pytest.raises(ValueError, match="edge_left_d0 must be in"):
         cfg.check_coeffs(window_coeffs(cfg, d.for_mode(True), DAVIS240, YAW).__class__(
-            edge_ref=1, edge_left_q0=-1))
+            edge_ref=1, edge_left_d0=1 << 25))
 
 
 def test_rtl_refuses_the_edge_reference():
@@ -173,40 +174,39 @@ def test_rtl_refuses_the_edge_reference():
 
 
 def test_golden_edge_level_by_hand():
-    """Left border only, ``q = 1 / 20`` (the scene moves 10 px left over the window): a pixel
-    ``d`` columns in leaves after ``(2 d + 1) / 20`` of the window. Column 0: u 0.05, not
-    testable; column 7: u 0.747, level 4 (1 - u = 4.05 / 16); column 10 and on: u 1, level
-    0. Where ``dq`` takes the slope to 0 or below (rows >= 5 here) the border is not active."""
+    """Left border only, the scene within 10 px of it leaves over the window (``D = 10``): a
+    pixel ``d`` columns in leaves after ``(d + 1/2) / 10`` of the window. Column 0: u 0.05, not
+    testable; column 7: u 0.75, level 4; column 9: u 0.95, level 0; column 10 and on: in view
+    all window. Where ``dd`` takes the displacement to 0 or below (from row 5 on here) the
+    border is not left: level 0."""
     cfg = PipelineConfig.from_params(AlgorithmParams(window_us=W, threshold=0.15,
                                                      clip_view=True, edge_ref=True), (240, 180))
-    q0 = round((1 << (EDGE_U_FRAC + EDGE_Q_SHIFT)) / 20)
-    e = EdgeTest(q0=(q0, 0, 0, 0), dq=(-q0 // 5, 0, 0, 0), hi=(0,) * 5, lo=(0,) * 5,
+    one = 1 << (EDGE_D_FRAC + EDGE_D_SHIFT)
+    e = EdgeTest(d0=(10 * one, 0, 0, 0), dd=(-2 * one, 0, 0, 0), hi=(0,) * 5, lo=(0,) * 5,
                  d_hi=(0,) * 5, d_lo=(0,) * 5)
-    level, ok = Scanner(cfg).edge_level(e, np.array([0, 7, 10, 30, 7, 7]),
-                                        np.array([0, 0, 0, 0, 4, 5]), (180, 240))
-    q = q0 >> EDGE_Q_SHIFT
-    u7 = 15 * q
-    assert list(ok) == [False, True, True, True, False, True]
-    assert level[0] == ((1 << EDGE_U_FRAC) - q) >> 8
-    assert level[1] == ((1 << EDGE_U_FRAC) - u7) >> 8 == 4
-    assert level[2] == level[3] == 0 and level[5] == 0
+    level, ok = Scanner(cfg).edge_level(e, np.array([0, 7, 9, 10, 30, 0, 0]),
+                                        np.array([0, 0, 0, 0, 0, 4, 5]), (180, 240))
+    assert list(ok) == [False, True, True, True, True, False, True]
+    assert list(level[1:5]) == [4, 0, 0, 0] and level[6] == 0
+    # row 4: D = 2, column 0 leaves after 0.25: not testable
 
 
 def test_edge_slopes_against_the_view_interval():
-    """The host's slopes give each strip pixel's exit within a few hundredths of the window of
-    the float reference's exact interval, along the border (away from its corners, where the
-    scene leaves by the top or bottom first: those borders' slopes)."""
+    """The host's displacements give each strip pixel's exit within a few hundredths of the
+    window of the float reference's exact interval, along the border (away from its corners,
+    where the scene leaves by the top or bottom first: those borders' own lines)."""
     cam = DAVIS240
     p = AlgorithmParams(window_us=W)
     e = edge_slopes(W, YAW, cam, p)
-    assert e["edge_left_q0"] > 0 and e["edge_right_q0"] == 0
+    assert e["edge_left_d0"] > 0 and e["edge_right_d0"] < 0
     rows = np.arange(10, 171, 10)
+    one = float(1 << EDGE_D_FRAC)
     for col in (2, 5, 8):
         pix = rows * 240 + col
         _, t_out = view_fraction(0, W, YAW, cam, p, pixels=pix)
-        q = np.maximum(e["edge_left_q0"] + e["edge_left_dq"] * rows, 0) >> EDGE_Q_SHIFT
-        u = (2 * col + 1) * q / float(1 << EDGE_U_FRAC)
-        assert np.abs(u - (t_out + 1) / W).max() < 0.05, (col, u, (t_out + 1) / W)
+        disp = ((e["edge_left_d0"] + e["edge_left_dd"] * rows) >> EDGE_D_SHIFT) / one
+        u = np.minimum((col + 0.5) / disp, 1.0)
+        assert np.abs(u - (t_out + 1) / W).max() < 0.04, (col, u, (t_out + 1) / W)
 
 
 def test_golden_strip_pixels_as_the_float_reference():
