@@ -333,6 +333,14 @@ class WindowCoeffs:
         return replace(self, thr_fx=thr_fx)
 
 
+def _all_zero(values: dict, what: str) -> None:
+    """ValueError naming the first of ``values`` (name -> int) that is not 0: fields of a
+    ``what`` that the configuration does not have."""
+    for n, v in values.items():
+        if v:
+            raise ValueError(f"{n} must be 0 (this configuration has no {what}), not {v!r}")
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     """Everything the pipeline's hardware is built for (see the module docstring).
@@ -820,10 +828,7 @@ class PipelineConfig:
             raise ValueError(f"erode_rank must be {what}, not {r!r}")
         test = {n: getattr(coeffs, n) for n in TEST_NAMES}
         if not self.per_window_test:
-            for n, v in test.items():
-                if v:
-                    raise ValueError(f"{n} must be 0 (this configuration has no per-window "
-                                     f"time test), not {v!r}")
+            _all_zero(test, "per-window time test")
         else:
             for n in ("two_sided", "floor"):
                 if test[n] not in (0, 1):
@@ -837,10 +842,7 @@ class PipelineConfig:
                     raise ValueError(f"{n} must be in [0, {top}], not {test[n]!r}")
         edge = {n: getattr(coeffs, n) for n in EDGE_NAMES}
         if not self.edge_ref:
-            for n, v in edge.items():
-                if v:
-                    raise ValueError(f"{n} must be 0 (this configuration has no edge "
-                                     f"reference), not {v!r}")
+            _all_zero(edge, "edge reference")
         else:
             if edge["edge_ref"] not in (0, 1):
                 raise ValueError(f"edge_ref must be 0 or 1, not {edge['edge_ref']!r}")

@@ -88,17 +88,14 @@ def _window(cam, pixels):
                        np.rint(ry[order]).astype(np.int64), np.ones(ts.size, dtype=np.int8))
 
 
-def test_strip_pixels_are_tested_against_their_view_interval():
-    """A background of pixels with 8 events spread over their view interval (inside the
-    clip and in the strip); in the left strip pixel A (u about 0.75) holds 6 events late in
-    its interval, B (u about 0.75) 6 early ones, C (u below EDGE_REF_MIN) 6 late ones. The
-    clip alone passes none of them; the edge reference passes A, and B two-sided, never C nor
-    the background; inside the clip nothing changes."""
-    cam = DAVIS240
+def _strip_scene(cam):
+    """``(events, ca, cc)``: a background of pixels with 8 events spread over their view
+    interval; in the left strip, at column ``ca`` (u above 0.7), 6 late events in row 60 and
+    6 early ones in row 70, at column ``cc`` (u below EDGE_REF_MIN) 6 late ones in row 80."""
     p = AlgorithmParams(window_us=W)
     left = view_margins(0, W, YAW, cam, p)[0]
-    pix = np.array([60 * 240 + c for c in range(left)])
-    t_in, t_out = view_fraction(0, W, YAW, cam, p, pixels=pix)
+    t_in, t_out = view_fraction(0, W, YAW, cam, p,
+                                pixels=np.array([60 * 240 + c for c in range(left)]))
     u = (t_out - t_in + 1) / W
     ca = int(np.flatnonzero(u > 0.7)[0])
     cc = int(np.flatnonzero(u < EDGE_REF_MIN - 0.05)[-1])
@@ -106,7 +103,17 @@ def test_strip_pixels_are_tested_against_their_view_interval():
     scene = {(x, y): spread for y in range(20, 160, 7) for x in range(0, 240, 3)}
     scene.update({(ca, 60): np.linspace(0.8, 0.97, 6), (ca, 70): np.linspace(0.03, 0.2, 6),
                   (cc, 80): np.linspace(0.8, 0.97, 6)})
-    ev = _window(cam, scene)
+    return _window(cam, scene), ca, cc
+
+
+def test_strip_pixels_are_tested_against_their_view_interval():
+    """A background of pixels with 8 events spread over their view interval (inside the
+    clip and in the strip); in the left strip pixel A (u about 0.75) holds 6 events late in
+    its interval, B (u about 0.75) 6 early ones, C (u below EDGE_REF_MIN) 6 late ones. The
+    clip alone passes none of them; the edge reference passes A, and B two-sided, never C nor
+    the background; inside the clip nothing changes."""
+    cam = DAVIS240
+    ev, ca, cc = _strip_scene(cam)
     base = AlgorithmParams(window_us=W, threshold=0.15, morphology="none", two_sided=True,
                            floor_z=1.0, clip_view=True)
 
@@ -213,18 +220,7 @@ def test_golden_strip_pixels_as_the_float_reference():
     """The window of test_strip_pixels_are_tested_against_their_view_interval in the golden
     model: the same pixels pass (A, and B two-sided), C and the strip's background do not."""
     cam = DAVIS240
-    p = AlgorithmParams(window_us=W)
-    left = view_margins(0, W, YAW, cam, p)[0]
-    t_in, t_out = view_fraction(0, W, YAW, cam, p, pixels=np.array([60 * 240 + c
-                                                                     for c in range(left)]))
-    u = (t_out - t_in + 1) / W
-    ca = int(np.flatnonzero(u > 0.7)[0])
-    cc = int(np.flatnonzero(u < EDGE_REF_MIN - 0.05)[-1])
-    spread = np.linspace(0.02, 0.98, 8)
-    scene = {(x, y): spread for y in range(20, 160, 7) for x in range(0, 240, 3)}
-    scene.update({(ca, 60): np.linspace(0.8, 0.97, 6), (ca, 70): np.linspace(0.03, 0.2, 6),
-                  (cc, 80): np.linspace(0.8, 0.97, 6)})
-    ev = _window(cam, scene)
+    ev, ca, cc = _strip_scene(cam)
     params = AlgorithmParams(window_us=W, threshold=0.15, morphology="none", two_sided=True,
                              floor_z=1.0, clip_view=True, edge_ref=True)
     cfg = PipelineConfig.from_params(params, cam)
