@@ -115,8 +115,8 @@ class AlgorithmParams:
       at the window's first and last microsecond
       (:func:`evcollide.golden.reference.view_margins`); outside it (scene that leaves the
       view during the window, whose events are all early) no pixel passes the time test.
-    - ``edge_ref`` (needs ``clip_view``; the float reference only, no hardware engine
-      implements it): outside the view clip's box a pixel is tested against the part of the
+    - ``edge_ref`` (needs ``clip_view``; the float reference and the golden model implement
+      it, the RTL not yet): outside the view clip's box a pixel is tested against the part of the
       window its scene was in view, ``[t_in, t_out]``, instead of the whole window: its mean
       against ``(t_in + t_out) / 2`` (shifted by the global mean's offset from the window's
       middle) with the threshold scaled by ``u = (t_out - t_in) / W``; pixels with ``u <

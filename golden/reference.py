@@ -193,19 +193,19 @@ def _unwarp(px: np.ndarray, py: np.ndarray, dt_us: np.ndarray, t_start_us: int,
     is ``(px, py)``: the warp inverted by fixed-point iteration (``raw = p - (warp(raw) -
     raw)``; the displacement changes little across the pixels it moves over, so a few
     iterations reach a hundredth of a pixel at the presets' rates)."""
-    ev = np.zeros(px.size, dtype=EVENT_DTYPE)
-    ev["t"] = np.int64(t_start_us) + dt_us.astype(np.int64)
+    if warp not in ("pinhole", "seed"):
+        return px.copy(), py.copy()
+    # each warp's time, as warp_window computes it from the events' integer timestamps
+    t_abs = np.int64(t_start_us) + dt_us.astype(np.int64)
+    dt_s = (dt_us - float(reference_us)) * 1e-6
+    t_s = (t_abs - np.int64(t_origin_us)).astype(np.float64) * 1e-6
+    omega = omega_cam if omega_seed is None else omega_seed
     rx, ry = px.copy(), py.copy()
     for _ in range(iterations):
         if warp == "pinhole":
-            dt_s = (dt_us - float(reference_us)) * 1e-6
             wx, wy = warp_pinhole(rx, ry, dt_s, omega_cam, camera, omega_slope)
-        elif warp == "seed":
-            t_s = (ev["t"] - np.int64(t_origin_us)).astype(np.float64) * 1e-6
-            omega = omega_cam if omega_seed is None else omega_seed
-            wx, wy = warp_seed(ry, rx, t_s, omega)
         else:
-            return px.copy(), py.copy()
+            wx, wy = warp_seed(ry, rx, t_s, omega)
         rx = rx - (wx - px)
         ry = ry - (wy - py)
     return rx, ry
@@ -231,9 +231,11 @@ def view_fraction(t_start_us: int, window_us: int, omega_cam, camera: Camera,
     ref = float(params.warp_origin_us)
     omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
 
+    corners = sorted({(0, 0), (b - 1, 0), (0, b - 1), (b - 1, b - 1)})   # one when b is 1
+
     def in_view(t_us: np.ndarray) -> np.ndarray:
         ok = np.ones(idx.size, dtype=bool)
-        for ox, oy in ((0, 0), (b - 1, 0), (0, b - 1), (b - 1, b - 1)):
+        for ox, oy in corners:
             rx, ry = _unwarp((gx * b + ox).astype(np.float64), (gy * b + oy).astype(np.float64),
                              t_us, t_start_us, omega, camera, warp, t_origin_us, omega_seed,
                              ref, omega_slope)
@@ -329,8 +331,7 @@ def _edge_test(time_ok, keep, act, c_act, ts_act, g_mean, thr, t_start_us, windo
                                 t_origin_us, omega_seed, slope, pixels=pix)
     u = (t_out - t_in + 1.0) / window_us           # inclusive microseconds, 1 in full view
     c = c_act[sel]
-    thr_c = floor_threshold(thr, c, params.floor_z) if params.floor_z \
-        else np.full(c.shape, float(thr))
+    thr_c = floor_threshold(thr, c, params.floor_z)      # thr everywhere when z is 0
     ref = (t_in + t_out) / 2 + (g_mean - (window_us - 1) / 2)
     d = (ts_act[sel] / c - ref) / (u * window_us)
     ok = d > thr_c
