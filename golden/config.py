@@ -849,6 +849,15 @@ class PipelineConfig:
             for n, v in edge.items():
                 if n != "edge_ref" and not -(1 << 25) <= v < 1 << 25:
                     raise ValueError(f"{n} must be in [-2**25, 2**25), not {v!r}")
+            # the displacement stays in range all along each border (the RTL's accumulators
+            # are as wide as d0): checked at its far end, the line being straight
+            for s, n in (("left", self.acc_height), ("right", self.acc_height),
+                         ("top", self.acc_width), ("bottom", self.acc_width)):
+                end = edge[f"edge_{s}_d0"] + edge[f"edge_{s}_dd"] * (n - 1)
+                if not -(1 << 25) <= end < 1 << 25:
+                    raise ValueError(f"edge_{s}_d0 + edge_{s}_dd * {n - 1} must be in "
+                                     f"[-2**25, 2**25) (the displacement at the border's far "
+                                     f"end), not {end!r}")
         w = coeffs.window_us
         if w and not self.window_min_us <= w <= self.window_us:
             what = (f"in [{self.window_min_us}, {self.window_us}]" if self.variable_windows

@@ -755,8 +755,9 @@ class Scanner:
         EDGE_D_SHIFT`` (``EDGE_D_FRAC`` fraction bits), and ``N = (2 b d + 1) <<
         EDGE_D_FRAC`` (twice the distance of the pixel's centre in the same units). A border
         with ``D > 0`` and ``N < 2 D`` is left after ``u = N / (2 D)`` of the window: the pixel
-        is testable where ``N >= D`` (``u >= 1/2``) and its level is ``floor(16 (1 - u)) = 16
-        - ceil(8 N / D)`` (0..8). Over the borders: testable where every border is, and the
+        is testable where ``N >= D`` (``u >= 1/2``) and its level is the deficit ``1 - u`` in
+        sixteenths, rounded to the nearest: ``16 - floor((16 N + D) / (2 D))`` (0..8; in the
+        RTL the compares of ``16 N`` with the odd multiples ``17 D .. 31 D``). Over the borders: testable where every border is, and the
         largest level (the earliest exit). Elsewhere level 0 (in view all window)."""
         height, width = shape
         b = self.config.binning
@@ -771,7 +772,7 @@ class Scanner:
             n = (2 * b * d + 1) << EDGE_D_FRAC
             leaves = (disp > 0) & (n < 2 * disp)
             safe = np.maximum(disp, 1)
-            lv = EDGE_LEVELS - (top * n + safe - 1) // safe
+            lv = EDGE_LEVELS - (2 * top * n + safe) // (2 * safe)
             level = np.where(leaves, np.maximum(level, lv), level)
             testable &= ~leaves | (n >= disp)
         return np.where(testable, level, 0), testable

@@ -271,9 +271,13 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
     from the border the scene lies that reaches it at the window's last microsecond: the warp
     of the border's two end pixels at that time (as events are warped), measured from the
     border (0 or less where the scene moves inwards). ``D`` is taken linear along the border
-    (the pinhole flow's component across a border is nearly linear along it), and
-    given as ``d0`` (at the border's first grid row or column) and ``dd`` (its change per grid
-    step) with ``EDGE_D_FRAC + EDGE_D_SHIFT`` fraction bits. A pixel ``d`` pixels from the
+    (the pinhole flow's component across a border is nearly linear along it), as a function
+    of where along it that scene lies *at the window start*, the frame the pixels are tested
+    in: the line through the two warped end pixels. (Indexed by the border pixels' own place
+    instead, a roll, which moves the scene along the border as it leaves, gets levels one
+    off in most of the strip.) It is given as ``d0`` (at the border's first grid row or
+    column) and ``dd`` (its change per grid step) with ``EDGE_D_FRAC + EDGE_D_SHIFT``
+    fraction bits. A pixel ``d`` pixels from the
     border then leaves after ``u = (d + 1/2) / D`` of the window, the line through the
     border's exit at the start and the scene at ``D`` leaving at the end
     (:meth:`evcollide.golden.model.Scanner.edge_level`). The warp reference must be the window
@@ -284,7 +288,6 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
     scale = float(1 << (EDGE_D_FRAC + EDGE_D_SHIFT))
     top = (1 << 25) - 1
     omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
-    last = np.full(2, float(int(window_us) - 1))
     out = {}
     for side in ("left", "right", "top", "bottom"):
         n = h if side in ("left", "right") else w
@@ -299,10 +302,20 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
         ev["x"], ev["y"], ev["t"] = px.astype(np.int64), py.astype(np.int64), int(window_us) - 1
         xw, yw = warp_window(ev, 0, omega, camera, warp)
         move = {"left": xw - px, "right": px - xw, "top": yw - py, "bottom": py - yw}[side]
-        move = np.where(np.isfinite(move), move, 0.0)
-        step = (move[1] - move[0]) * b / max(n - 1.0, 1.0)
-        out[f"edge_{side}_d0"] = int(min(max(round(move[0] * scale), -top - 1), top))
-        out[f"edge_{side}_dd"] = int(min(max(round(step * scale), -top - 1), top))
+        place = yw if side in ("left", "right") else xw      # where that scene is at the start
+        # D at the border's first and last grid place, clamped into the fields' range with
+        # room for dd's rounding (n - 1 steps of at most half a unit), so the line the
+        # hardware steps along stays in range to the far end (PipelineConfig.check_coeffs)
+        grid = n // b
+        ends = np.zeros(2)
+        if np.isfinite(move).all() and np.isfinite(place).all() and place[1] - place[0] > 0.5:
+            slope = (move[1] - move[0]) / (place[1] - place[0])
+            ends = move[0] + slope * (np.array([0.0, (grid - 1) * b]) - place[0])
+        lim = top - grid
+        d0, d1 = (int(min(max(round(v * scale), -lim), lim)) for v in ends)
+        out[f"edge_{side}_d0"] = d0
+        dd = int(round((d1 - d0) / max(grid - 1, 1)))
+        out[f"edge_{side}_dd"] = min(max(dd, -top - 1), top)     # (frames under 3 px)
     return out
 
 

@@ -6,6 +6,7 @@ refusal (it does not implement it yet)."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -183,7 +184,8 @@ def test_rtl_refuses_the_edge_reference():
 def test_golden_edge_level_by_hand():
     """Left border only, the scene within 10 px of it leaves over the window (``D = 10``): a
     pixel ``d`` columns in leaves after ``(d + 1/2) / 10`` of the window. Column 0: u 0.05, not
-    testable; column 7: u 0.75, level 4; column 9: u 0.95, level 0; column 10 and on: in view
+    testable; column 7: u 0.75, level 4; column 9: u 0.95, level 1 (0.8 sixteenths, rounded);
+    column 10 and on: in view
     all window. Where ``dd`` takes the displacement to 0 or below (from row 5 on here) the
     border is not left: level 0."""
     cfg = PipelineConfig.from_params(AlgorithmParams(window_us=W, threshold=0.15,
@@ -194,7 +196,7 @@ def test_golden_edge_level_by_hand():
     level, ok = Scanner(cfg).edge_level(e, np.array([0, 7, 9, 10, 30, 0, 0]),
                                         np.array([0, 0, 0, 0, 0, 4, 5]), (180, 240))
     assert list(ok) == [False, True, True, True, True, False, True]
-    assert list(level[1:5]) == [4, 0, 0, 0] and level[6] == 0
+    assert list(level[1:5]) == [4, 1, 0, 0] and level[6] == 0
     # row 4: D = 2, column 0 leaves after 0.25: not testable
 
 
@@ -214,6 +216,48 @@ def test_edge_slopes_against_the_view_interval():
         disp = ((e["edge_left_d0"] + e["edge_left_dd"] * rows) >> EDGE_D_SHIFT) / one
         u = np.minimum((col + 0.5) / disp, 1.0)
         assert np.abs(u - (t_out + 1) / W).max() < 0.04, (col, u, (t_out + 1) / W)
+
+
+def test_edge_slopes_follow_the_scene_along_the_border():
+    """Under a roll the scene slides along the left and right borders as it leaves them, so
+    ``D`` must be placed where that scene lies at the window start: the golden levels then
+    equal the float reference's (u rounded down to sixteenths) in most of the strip (79 %
+    measured; 12 % with ``D`` at the border pixel's own row) and are within one nearly
+    everywhere."""
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W, threshold=0.15, two_sided=True, clip_view=True,
+                        edge_ref=True)
+    roll = np.array([0.0, 0.0, 5.0])
+    cfg = PipelineConfig.from_params(p, cam)
+    t_in, t_out = view_fraction(0, W, roll, cam, p)
+    u = (t_out - t_in + 1.0) / W
+    strip = np.flatnonzero((u >= 0.5) & (u < 1.0))
+    assert strip.size > 500
+    e = edge_slopes(W, roll, cam, p)
+    names = ("left", "right", "top", "bottom")
+    et = EdgeTest(d0=tuple(e[f"edge_{s}_d0"] for s in names),
+                  dd=tuple(e[f"edge_{s}_dd"] for s in names), hi=(0,) * 5, lo=(0,) * 5,
+                  d_hi=(0,) * 5, d_lo=(0,) * 5)
+    level, ok = Scanner(cfg).edge_level(et, strip % 240, strip // 240, (180, 240))
+    want = 16 - np.ceil(16 * u[strip] - 1e-9)          # the deficit rounded down
+    rounded = np.floor(16 * (1 - u[strip]) + 0.5)      # ... and to the nearest, the golden's
+    assert ok.mean() > 0.95
+    assert (np.abs(level - rounded) <= 1).mean() > 0.98
+    assert (np.abs(level - want) <= 1).mean() > 0.98
+
+
+def test_edge_displacement_must_stay_in_range_along_the_border():
+    p = AlgorithmParams(window_us=W, threshold=0.15, clip_view=True, edge_ref=True)
+    cfg = PipelineConfig.from_params(p, DAVIS240)
+    base = window_coeffs(cfg, p, DAVIS240, YAW)
+    cfg.check_coeffs(base)
+    bad = dataclasses.replace(base, edge_left_d0=(1 << 25) - 1, edge_left_dd=1 << 20)
+    with pytest.raises(ValueError, match=r"edge_left_d0 \+ edge_left_dd \* 179"):
+        cfg.check_coeffs(bad)
+    # the host clamps a line that would leave the range (D beyond 128 px)
+    fast = window_coeffs(cfg, p, DAVIS240, np.array([0.0, 60.0, 60.0]))
+    cfg.check_coeffs(fast)
+    assert abs(fast.edge_left_d0) > (1 << 25) - 300
 
 
 def test_golden_strip_pixels_as_the_float_reference():
