@@ -370,8 +370,8 @@ class PipelineConfig:
     ``floor`` and the view clip's margins, :class:`WindowCoeffs`) and ``floor_z`` (the
     significance floor's z, 0: none; the thresholds of pixels of 1..``FLOOR_COUNTS`` events,
     :attr:`floor_table`, are constants of the hardware); ``edge_ref`` (each window's
-    coefficients may carry the edge reference, :data:`EDGE_NAMES`; the golden model
-    implements it, the RTL not yet).
+    coefficients may carry the edge reference, :data:`EDGE_NAMES`; the golden model and the
+    RTL's Scanner implement it).
     """
 
     width: int
@@ -561,7 +561,7 @@ class PipelineConfig:
                                  f"table), not {sorted(zs)}")
             kw["floor_z"] = zs.pop() if zs else 0.0
             if any(m.edge_ref for m in modes):
-                kw["edge_ref"] = True      # and the edge reference (golden model only)
+                kw["edge_ref"] = True      # and the edge reference
         if camera is not None and camera.has_intrinsics:
             kw["_camera"] = camera
         kw.update(fx)
@@ -800,6 +800,16 @@ class PipelineConfig:
             return (0,) * FLOOR_COUNTS
         return tuple(min(math.floor(self.floor_z / math.sqrt(12.0 * c) * one + 0.5),
                          self.thr_max) for c in range(1, FLOOR_COUNTS + 1))
+
+    @property
+    def test_names(self) -> tuple[str, ...]:
+        """The per-window time test's fields of :class:`WindowCoeffs` that travel with each
+        window's coefficient set through the hardware to the MeanUnit and the Scanner:
+        :data:`TEST_NAMES` on a configuration with ``per_window_test``, and with ``edge_ref``
+        also :data:`EDGE_NAMES`; none elsewhere."""
+        if not self.per_window_test:
+            return ()
+        return TEST_NAMES + (EDGE_NAMES if self.edge_ref else ())
 
     @property
     def clip_bits(self) -> tuple[int, int]:

@@ -62,7 +62,7 @@ from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import enum, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import TEST_NAMES, PipelineConfig
+from evcollide.golden.config import PipelineConfig
 
 from .bank import BANK_LATENCY, BANK_WRITE_LATENCY, Bank
 from .checks import reject
@@ -310,8 +310,7 @@ class Accumulator(wiring.Component):
                 o.payload.thr_fx.eq(c.thr_fx),
                 *([o.payload.erode_rank.eq(c.erode_rank)] if self._config.per_window_rank
                   else []),
-                *([o.payload[n].eq(c[n]) for n in TEST_NAMES] if self._config.per_window_test
-                  else []),
+                *[o.payload[n].eq(c[n]) for n in self._config.test_names],
                 o.payload.saturated.eq(sat),
                 o.payload.stalls.eq(stalls),
                 o.payload.n.eq(n_tot),

@@ -12,11 +12,6 @@ from __future__ import annotations
 __all__ = ["reject", "check_int"]
 
 
-#: Why a configuration with the edge reference (``PipelineConfig.edge_ref``) has no RTL.
-EDGE_REF_MISSING = ("the RTL does not implement the edge reference (edge_ref, "
-                    "--moving-edge-ref) yet: the float and golden engines do")
-
-
 def reject(obj, exc: Exception) -> Exception:
     """Mark ``obj`` as not-to-be-used and return ``exc`` for the caller to raise."""
     try:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from evcollide.golden.config import COEFF_NAMES, TEST_NAMES, PipelineConfig, WindowCoeffs
+from evcollide.golden.config import COEFF_NAMES, PipelineConfig, WindowCoeffs
 from evcollide.golden.model import GoldenPipeline, MaskOutput
 
 from .layouts import STATUS_WORDS, InputKind, MaskWordKind, layouts
@@ -76,8 +76,7 @@ def coeff_word(config: PipelineConfig, coeffs: WindowCoeffs, t_bits: int = 32) -
     fields = {**{n: getattr(coeffs, n) for n in COEFF_NAMES}, "thr_fx": coeffs.thr_fx}
     if config.per_window_rank:
         fields["erode_rank"] = config.rank_of(coeffs)
-    if config.per_window_test:
-        fields.update({n: getattr(coeffs, n) for n in TEST_NAMES})
+    fields.update({n: getattr(coeffs, n) for n in config.test_names})
     if config.variable_windows:
         w = config.window_of(coeffs)
         fields["len"] = (w | config.time_mult_of(w) << lay.window_len["time_mult"].offset)

@@ -23,8 +23,10 @@ Streams (producer -> consumer):
   configuration with per-window lengths also ``len`` (``window_len``: the window's length in
   microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock; with
   per-window ranks ``erode_rank``; with per-window time tests ``two_sided``, ``floor`` and the
-  clip margins (``TEST_NAMES``), which travel through the CLOSE item and the window record
-  (there with the MeanUnit's ``k_lo_fx``, ``small_hi``, ``small_lo``) to the Scanner.
+  clip margins (``TEST_NAMES``), with the edge reference also its switch and each border's
+  displacement line (``EDGE_NAMES``, ``PipelineConfig.test_names``), which travel through the
+  CLOSE item and the window record (there with the MeanUnit's ``k_lo_fx``, ``small_hi``,
+  ``small_lo``, and with the edge reference ``edge_thr``) to the Scanner.
 * ``mask_word`` (MaskOutput -> host): :class:`MaskWordKind` ``kind`` and ``data``
   (``word_bits`` wide); a ``PIXEL`` word's data is a ``pixel`` struct (``col``, ``row``).
 """
@@ -36,8 +38,11 @@ from functools import lru_cache
 from amaranth.hdl import signed, unsigned
 from amaranth.lib import data, enum
 
-from evcollide.golden.config import COEFF_NAMES, TEST_NAMES, PipelineConfig
+from evcollide.golden.config import COEFF_NAMES, EDGE_NAMES, PipelineConfig
 from evcollide.golden.params import FLOOR_COUNTS
+
+#: Width of the edge reference's displacement fields (``edge_*_d0``, ``edge_*_dd``, signed).
+EDGE_FIELD_BITS = 26
 
 __all__ = ["InputKind", "ItemKind", "MaskWordKind", "ScoreMode", "STATUS_WORDS", "Layouts",
            "layouts"]
@@ -162,14 +167,22 @@ class Layouts:
         #: view clip's margins travel the same way to the MeanUnit, which resolves them into
         #: the values the Scanner compares with (``k_lo_fx``, ``small_hi``, ``small_lo``).
         cw, ch = config.clip_bits
-        clip_shape = {"two_sided": 1, "floor": 1, "clip_left": cw, "clip_right": cw,
-                      "clip_top": ch, "clip_bottom": ch}
-        test = ({n: unsigned(clip_shape[n]) for n in TEST_NAMES} if config.per_window_test
-                else {})
+        clip_shape = {"two_sided": unsigned(1), "floor": unsigned(1), "clip_left": unsigned(cw),
+                      "clip_right": unsigned(cw), "clip_top": unsigned(ch),
+                      "clip_bottom": unsigned(ch),
+                      #: the edge reference: d0 and dd in [-2**25, 2**25) (check_coeffs)
+                      **{n: unsigned(1) if n == "edge_ref" else signed(EDGE_FIELD_BITS)
+                         for n in EDGE_NAMES}}
+        test = {n: clip_shape[n] for n in config.test_names}
         #: ``c * K(c)`` of pixels of ``c = 1..FLOOR_COUNTS`` events (at most ``4 K``).
         self.small_prod = data.ArrayLayout(signed(self.k_bits + 2), FLOOR_COUNTS)
+        #: the edge reference's thresholds ``thr_c`` of ``c = 1..FLOOR_COUNTS`` (the MeanUnit's
+        #: choice; counts above use ``thr_fx``)
+        edge_thr = ({"edge_thr": data.ArrayLayout(signed(self.thr_bits), FLOOR_COUNTS)}
+                    if config.edge_ref else {})
         scan_test = ({"k_lo_fx": signed(self.k_bits), "small_hi": self.small_prod,
-                      "small_lo": self.small_prod} if config.per_window_test else {})
+                      "small_lo": self.small_prod, **edge_thr} if config.per_window_test
+                     else {})
         self.clock_item = data.StructLayout({
             "kind": ItemKind,
             "data": data.UnionLayout({

@@ -20,6 +20,8 @@ when the record's ``floor`` is set (else ``thr_fx``). A one-sided record (``two_
 ``K_lo = -1`` everywhere, which no pixel passes (``tsum << F >= 0 > count * -1``). ``thr_c`` is
 chosen as the record is taken, the ``K`` are clamped in the same clock as ``k_fx``, and the
 products are shifts of those registers (``3 K`` an adder into the output): no clock more.
+With the edge reference (``config.edge_ref``) the record also carries the ``thr_c``
+themselves (``edge_thr``), from which the Scanner forms each strip pixel's own ``K'``.
 
 Timing: ``i_stream`` is taken when the unit is idle; an empty window (``empty``, N = 0) skips the
 division; the result (the input record with ``mean_fx`` and ``k_fx`` filled in) is held in the
@@ -120,6 +122,9 @@ class MeanUnit(wiring.Component):
                        4: lambda k: k << 2}[c]
                 m.d.comb += [o.payload.small_hi[c - 1].eq(mul(k_hi[c - 1])),
                              o.payload.small_lo[c - 1].eq(mul(k_lo[c - 1]))]
+                if cfg.edge_ref:
+                    # the edge reference's Scanner forms its own K' from mean_fx and thr_c
+                    m.d.comb += o.payload.edge_thr[c - 1].eq(thr_c[c - 1])
         with m.Switch(state):
             with m.Case(_MeanState.IDLE):
                 with m.If(i.valid):

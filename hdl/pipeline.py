@@ -56,7 +56,7 @@ from amaranth.lib.wiring import In, Out
 from evcollide.golden.config import PipelineConfig
 
 from .accumulator import Accumulator
-from .checks import EDGE_REF_MISSING, check_int, reject
+from .checks import check_int, reject
 from .layouts import InputKind, ScoreMode, layouts
 from .mask_output import MaskOutput
 from .mean_unit import MeanUnit
@@ -91,8 +91,6 @@ class EventPipeline(wiring.Component):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"EventPipeline config must be a PipelineConfig, "
                                          f"not {config!r}"))
-        if config.edge_ref:
-            raise reject(self, ValueError(EDGE_REF_MISSING))
         if overflow not in OVERFLOW_MODES:
             raise reject(self, ValueError(f"EventPipeline overflow must be one of "
                                           f"{', '.join(OVERFLOW_MODES)}, not {overflow!r}"))

@@ -60,17 +60,27 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import PipelineConfig
+from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT, PipelineConfig
 from evcollide.golden.params import FLOOR_COUNTS
 
 from .accumulator import ScanPort
 from .bank import BANK_LATENCY
-from .checks import EDGE_REF_MISSING, reject
+from .checks import reject
 from .dsp import check_mult_primitive, registered_product
-from .layouts import ScoreMode, layouts
+from .layouts import EDGE_FIELD_BITS, ScoreMode, layouts
 from .streams import StreamFIFO
 
 __all__ = ["Scanner"]
+
+_SIDES = ("left", "right", "top", "bottom")
+
+
+def _member(view, name: str):
+    """A struct view's member by name, ``"thr[2]"`` an array member's element."""
+    if name.endswith("]"):
+        base, idx = name[:-1].split("[")
+        return view[base][int(idx)]
+    return view[name]
 
 
 class Scanner(wiring.Component):
@@ -83,13 +93,14 @@ class Scanner(wiring.Component):
     """
 
     FIFO_DEPTH = 12
+    #: With the edge reference the arriving cell takes four clocks more to its bit (the
+    #: strip pixel's own K'), so the credits cover a deeper FIFO.
+    EDGE_FIFO_DEPTH = 16
 
     def __init__(self, config: PipelineConfig, t_bits: int = 32, mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"Scanner config must be a PipelineConfig, "
                                          f"not {config!r}"))
-        if config.edge_ref:
-            raise reject(self, ValueError(EDGE_REF_MISSING))
         self._mult = check_mult_primitive(self, mult_primitive)
         self._config = config
         self._lay = layouts(config, t_bits)
@@ -117,16 +128,27 @@ class Scanner(wiring.Component):
         ii, oi = self.i_info, self.o_info
 
         test = cfg.per_window_test
+        edge = cfg.edge_ref
         if test:
             # The window's values in two slots, one per window parity: the free slot loads the
             # record on offer, each read carries its window's tag, and the arriving read takes
             # its window's values from its slot (see "Window slots" in the module docstring).
             # The position of the next read: column and row step with ``addr`` (and wrap).
             cw, ch = cfg.clip_bits
-            win = data.StructLayout({"k_fx": signed(lay.k_bits), "mode": ScoreMode,
-                                     "cmin": unsigned(lay.count_bits),
-                                     "k_lo": signed(lay.k_bits), "small_hi": lay.small_prod,
-                                     "small_lo": lay.small_prod})
+            if not edge:
+                win = data.StructLayout({"k_fx": signed(lay.k_bits), "mode": ScoreMode,
+                                         "cmin": unsigned(lay.count_bits),
+                                         "k_lo": signed(lay.k_bits),
+                                         "small_hi": lay.small_prod,
+                                         "small_lo": lay.small_prod})
+            else:
+                # the edge reference forms every pixel's K' from the mean and its count's
+                # threshold (thr_c of c = 1..FLOOR_COUNTS, then thr_fx)
+                win = data.StructLayout({"mode": ScoreMode, "cmin": unsigned(lay.count_bits),
+                                         "mean": unsigned(lay.mean_bits),
+                                         "thr": data.ArrayLayout(signed(lay.thr_bits),
+                                                                 FLOOR_COUNTS + 1),
+                                         "two": 1, "edge_on": 1})
             slots = [Signal(win, name=f"win{n}", reset_less=True) for n in range(2)]
             wtag = Signal()     # the tag of the window being issued
             col_lo, col_end = Signal(cw), Signal(cw)
@@ -134,9 +156,21 @@ class Scanner(wiring.Component):
             col = Signal(range(cfg.acc_width))
             row = Signal(range(cfg.acc_height))
             col_last = Signal(init=cfg.acc_width == 1)
+            if edge:
+                # The edge reference's displacement lines (left, right, top, bottom): ``acc``
+                # holds d0 + dd * a at the next read's place a along each border (its row
+                # for left and right, its column for top and bottom); ``d0_row`` the top and
+                # bottom lines' start for each new row. In [-2**25, 2**25) all along
+                # (check_coeffs), so as wide as the fields.
+                acc = [Signal(signed(EDGE_FIELD_BITS), name=f"edge_acc_{n}", reset_less=True)
+                       for n in _SIDES]
+                dd = [Signal(signed(EDGE_FIELD_BITS), name=f"edge_dd_{n}", reset_less=True)
+                      for n in _SIDES]
+                d0_row = [Signal(signed(EDGE_FIELD_BITS), name=f"edge_d0_{n}",
+                                 reset_less=True) for n in _SIDES[2:]]
 
         # ---- issue --------------------------------------------------------------------------
-        depth = self.FIFO_DEPTH
+        depth = self.EDGE_FIFO_DEPTH if edge else self.FIFO_DEPTH
         m.submodules.bits = bits = StreamFIFO(1, depth)
         reserved = Signal(range(depth + 1))
         issue = Signal()
@@ -177,8 +211,15 @@ class Scanner(wiring.Component):
                 with m.If(col_last | last):
                     m.d.sync += [col.eq(0), col_last.eq(W == 1),
                                  row.eq(Mux(last, 0, row + 1))]
+                    if edge:
+                        # a new row: left and right step down their border, top and bottom
+                        # start again at its first column (the start reloads all four)
+                        m.d.sync += [acc[0].eq(acc[0] + dd[0]), acc[1].eq(acc[1] + dd[1]),
+                                     acc[2].eq(d0_row[0]), acc[3].eq(d0_row[1])]
                 with m.Else():
                     m.d.sync += [col.eq(col + 1), col_last.eq(col + 1 == W - 1)]
+                    if edge:
+                        m.d.sync += [acc[2].eq(acc[2] + dd[2]), acc[3].eq(acc[3] + dd[3])]
 
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
         # (issue & last, written from the flip-flops: one LUT)
@@ -213,6 +254,10 @@ class Scanner(wiring.Component):
                     col_lo.eq(ip.clip_left), col_end.eq(cfg.acc_width - ip.clip_right),
                     row_lo.eq(ip.clip_top), row_end.eq(cfg.acc_height - ip.clip_bottom),
                 ]
+                if edge:
+                    m.d.sync += [a.eq(ip[f"edge_{n}_d0"]) for a, n in zip(acc, _SIDES)]
+                    m.d.sync += [d.eq(ip[f"edge_{n}_dd"]) for d, n in zip(dd, _SIDES)]
+                    m.d.sync += [d.eq(ip[f"edge_{n}_d0"]) for d, n in zip(d0_row, _SIDES[2:])]
         out_xfer = self.o_stream.valid & self.o_stream.ready
         reserved_next = reserved + issue.as_unsigned() - out_xfer.as_unsigned()
         m.d.sync += [reserved.eq(reserved_next), room.eq(reserved_next < depth)]
@@ -242,19 +287,52 @@ class Scanner(wiring.Component):
             # values; the start's logic enables none of these flip-flops (184 on davis240; a
             # davis240 build's critical path ran from ``scanning`` through the start into them).
             ip = ii.payload
-            values = {"k_fx": ip.k_fx, "mode": self.score, "cmin": self.count_min,
-                      "k_lo": ip.k_lo_fx, "small_hi": ip.small_hi, "small_lo": ip.small_lo}
+            if not edge:
+                values = {"k_fx": ip.k_fx, "mode": self.score, "cmin": self.count_min,
+                          "k_lo": ip.k_lo_fx, "small_hi": ip.small_hi,
+                          "small_lo": ip.small_lo}
+            else:
+                values = {"mode": self.score, "cmin": self.count_min, "mean": ip.mean_fx,
+                          **{f"thr[{c}]": ip.edge_thr[c] for c in range(FLOOR_COUNTS)},
+                          f"thr[{FLOOR_COUNTS}]": ip.thr_fx,
+                          "two": ip.two_sided, "edge_on": ip.edge_ref}
             for n, slot in enumerate(slots):
                 with m.If((wtag != n) & drained):
-                    m.d.sync += [slot[f].eq(v) for f, v in values.items()]
+                    m.d.sync += [_member(slot, f).eq(v) for f, v in values.items()]
         for a, b in zip(line, line[1:]):
             m.d.sync += b.eq(a)
         arrive = line[-1]
+        if edge:
+            # The strip pixel's level and testability, computed from the read's place while
+            # its cell is read: four registered steps beside the read line, so they arrive
+            # with the cell (see "The edge reference" in the module docstring).
+            e_level, e_testable = self._edge_level(m, col, row, acc)
         if test:
             # the arriving read's window values (its slot holds them until the window two on
             # starts, which is after this read has arrived)
             arrive_win = win(Mux(arrive.wtag, slots[1].as_value(), slots[0].as_value()))
         cell = self.scan.data
+        if edge:
+            d_valid, d_t_ok, d_c_ok, d_mode = self._edge_arrival(
+                m, arrive, arrive_win, cell, e_level, e_testable)
+        else:
+            d_valid, d_t_ok, d_c_ok, d_mode = self._arrival(m, arrive, arrive_win
+                                                            if test else None, cell)
+        bit = Mux(d_mode == ScoreMode.TIME, d_t_ok,
+                  Mux(d_mode == ScoreMode.COUNT, d_c_ok,
+                      Mux(d_mode == ScoreMode.TIME_AND_COUNT, d_t_ok & d_c_ok,
+                          d_t_ok | d_c_ok)))
+        # The credits guarantee room: bits.i_stream.ready is high whenever d_valid is.
+        m.d.comb += [bits.i_stream.valid.eq(d_valid), bits.i_stream.payload.eq(bit)]
+        wiring.connect(m, bits.o_stream, wiring.flipped(self.o_stream))
+        return m
+
+    def _arrival(self, m, arrive, arrive_win, cell):
+        """The arriving cell's test without the edge reference: ``(d_valid, d_t_ok, d_c_ok,
+        d_mode)``, registered."""
+        cfg, lay = self._config, self._lay
+        F = cfg.frac_bits
+        test = cfg.per_window_test
         # The cell is registered as it arrives (the bank's data comes through the
         # Accumulator's bank select, from EBRs across the die), then count * K is one
         # registered product (a MULT18X18D with its output register on the board): neither
@@ -275,7 +353,7 @@ class Scanner(wiring.Component):
                       "inside": Signal(reset_less=True)})
             m.d.sync += [q["valid"].eq(arrive.valid), q["count"].eq(cell.count),
                          q["tsum"].eq(cell.tsum), q["inside"].eq(arrive.inside)]
-            m.d.sync += [q[n].eq(arrive_win[n]) for n in win.members]
+            m.d.sync += [q[n].eq(arrive_win[n]) for n in arrive_win.shape().members]
         p_valid = Signal()
         p_count = Signal(lay.count_bits, reset_less=True)
         p_tsh = Signal(lay.tsum_bits + F, reset_less=True)
@@ -336,11 +414,165 @@ class Scanner(wiring.Component):
             # configuration without it is the one its board builds measured)
             m.d.sync += [d_valid.eq(p_valid), d_t_ok.eq((p_count != 0) & (p_tsh > p_prod)),
                          d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
-        bit = Mux(d_mode == ScoreMode.TIME, d_t_ok,
-                  Mux(d_mode == ScoreMode.COUNT, d_c_ok,
-                      Mux(d_mode == ScoreMode.TIME_AND_COUNT, d_t_ok & d_c_ok,
-                          d_t_ok | d_c_ok)))
-        # The credits guarantee room: bits.i_stream.ready is high whenever d_valid is.
-        m.d.comb += [bits.i_stream.valid.eq(d_valid), bits.i_stream.payload.eq(bit)]
-        wiring.connect(m, bits.o_stream, wiring.flipped(self.o_stream))
-        return m
+        return d_valid, d_t_ok, d_c_ok, d_mode
+
+    def _edge_level(self, m, col, row, acc):
+        """The edge reference's ``(level, testable)`` of the read issued ``BANK_LATENCY``
+        clocks before (registered, arriving with its cell): the golden
+        ``Scanner.edge_level``. Per border: ``D = acc >> EDGE_D_SHIFT`` and ``N = (2 b d + 1)
+        << EDGE_D_FRAC`` (saturated at ``2**16``, above every ``2 D``); the border is left
+        (``D > 0``, ``N < 2 D``), the pixel testable for it where ``N >= D``, and its level
+        counts the odd multiples ``17 D .. 31 D`` above ``16 N`` (a thermometer code), found
+        from ``16 N - 16 D`` and ``32 D - 16 N`` against ``D, 3 D, 5 D, 7 D``. Over the
+        borders: the thermometers' OR is the largest level, and a pixel is testable unless
+        some border it leaves makes it not."""
+        cfg = self._config
+        b = cfg.binning
+        if BANK_LATENCY < 4:
+            raise ValueError("the edge level needs a read line of at least 4 clocks")
+        dist = (col, cfg.acc_width - 1 - col, row, cfg.acc_height - 1 - row)
+        n_sat = 1 << 16
+        wide = signed(24)
+        # step 1: D and N of the issued read
+        e_d = [Signal(signed(EDGE_FIELD_BITS - EDGE_D_SHIFT), name=f"edge_D_{n}",
+                      reset_less=True) for n in _SIDES]
+        e_n = [Signal(range(n_sat + 1), name=f"edge_N_{n}", reset_less=True) for n in _SIDES]
+        for k in range(4):
+            half_n = Signal(range(2 * b * max(cfg.acc_width, cfg.acc_height) + 2),
+                            name=f"edge_2bd1_{_SIDES[k]}")
+            m.d.comb += half_n.eq(dist[k] * (2 * b) + 1)
+            m.d.sync += [e_d[k].eq(acc[k][EDGE_D_SHIFT:].as_signed()),
+                         e_n[k].eq(Mux(half_n >= n_sat >> EDGE_D_FRAC, n_sat,
+                                       half_n << EDGE_D_FRAC))]
+        # step 2: whether each border is left and allows the test; the compares' operands
+        leaves = [Signal(name=f"edge_leaves_{n}", reset_less=True) for n in _SIDES]
+        allow = [Signal(name=f"edge_allow_{n}", reset_less=True) for n in _SIDES]
+        lo_gap = [Signal(wide, name=f"edge_lo_{n}", reset_less=True) for n in _SIDES]
+        hi_gap = [Signal(wide, name=f"edge_hi_{n}", reset_less=True) for n in _SIDES]
+        mult = [[Signal(wide, name=f"edge_{j}D_{n}", reset_less=True) for j in (1, 3, 5, 7)]
+                for n in _SIDES]
+        for k in range(4):
+            d, n = e_d[k], e_n[k]
+            m.d.sync += [leaves[k].eq((d > 0) & (n < (d << 1))),
+                         allow[k].eq(n >= d),
+                         lo_gap[k].eq((n << 4) - (d << 4)),
+                         hi_gap[k].eq((d << 5) - (n << 4)),
+                         mult[k][0].eq(d), mult[k][1].eq((d << 1) + d),
+                         mult[k][2].eq((d << 2) + d), mult[k][3].eq((d << 3) - d)]
+        # step 3: per border the thermometer (16 N < (2 j - 1) D for j = 9..16) where left
+        therm = [Signal(8, name=f"edge_therm_{n}", reset_less=True) for n in _SIDES]
+        bad = [Signal(name=f"edge_bad_{n}", reset_less=True) for n in _SIDES]
+        for k in range(4):
+            bits_ = [lo_gap[k] < mult[k][i] for i in range(4)] + \
+                    [hi_gap[k] > mult[k][3 - i] for i in range(4)]
+            m.d.sync += [therm[k].eq(Mux(leaves[k], Cat(*bits_), 0)),
+                         bad[k].eq(leaves[k] & ~allow[k])]
+        # step 4: over the borders (a thermometer's set bits are its level)
+        level = Signal(4, name="edge_level", reset_less=True)
+        testable = Signal(name="edge_testable", reset_less=True)
+        any_ = therm[0] | therm[1] | therm[2] | therm[3]
+        m.d.sync += [level.eq(sum(any_[j] for j in range(8))),
+                     testable.eq(~(bad[0] | bad[1] | bad[2] | bad[3]))]
+        for n in range(BANK_LATENCY - 4):        # (a longer read line: delayed to its end)
+            lv, ts = Signal(4, reset_less=True), Signal(reset_less=True)
+            m.d.sync += [lv.eq(level), ts.eq(testable)]
+            level, testable = lv, ts
+        return level, testable
+
+    def _edge_arrival(self, m, arrive, arrive_win, cell, e_level, e_testable):
+        """The arriving cell's test with the edge reference: ``(d_valid, d_t_ok, d_c_ok,
+        d_mode)``, registered. A pixel inside the clip, or of a window without the edge
+        reference, has level 0; outside the clip it is tested only in a window with it and
+        where testable. Stages: the cell (and its window's values), the count's threshold
+        ``thr_c``, ``mean +- thr_c`` and ``L thr_c``, ``K'`` before the clamp, the clamp, the
+        two products ``count * K'``, the compares."""
+        cfg, lay = self._config, self._lay
+        F = cfg.frac_bits
+        Q = cfg.mean_bits
+        # mean in [0, 2**Q), thr_c in [-2**Q, 2**Q], L <= 8: L thr_c within 2**(Q + 3), K'
+        # before the clamp within 2**(Q + 2)
+        wide = signed(Q + 5)
+        # the cell with its window's values
+        q = {n: Signal(shape, name=f"eq_{n}", reset_less=True) for n, shape in (
+            ("count", lay.count_bits), ("tsum", lay.tsum_bits), ("level", 4), ("pre", 1))}
+        q_valid = Signal()
+        q_win = Signal(arrive_win.shape(), name="eq_win", reset_less=True)
+        edge_here = arrive_win.edge_on & ~arrive.inside
+        m.d.sync += [q_valid.eq(arrive.valid), q["count"].eq(cell.count),
+                     q["tsum"].eq(cell.tsum), q_win.eq(arrive_win),
+                     q["level"].eq(Mux(edge_here, e_level, 0)),
+                     q["pre"].eq(arrive.inside | (arrive_win.edge_on & e_testable))]
+        # the count's threshold (counts above FLOOR_COUNTS take thr_fx; 0 is gated)
+        s1_valid = Signal()
+        s1 = {n: Signal(shape, name=f"e1_{n}", reset_less=True) for n, shape in (
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("level", 4),
+            ("gate", 1), ("thr", signed(lay.thr_bits)))}
+        s1_win = Signal(q_win.shape(), name="e1_win", reset_less=True)
+        cls = Mux(q["count"] > FLOOR_COUNTS, FLOOR_COUNTS, q["count"] - 1)
+        with m.Switch(cls[:(FLOOR_COUNTS).bit_length()]):
+            for c in range(FLOOR_COUNTS + 1):
+                with m.Case(c):
+                    m.d.sync += s1["thr"].eq(q_win.thr[c])
+        m.d.sync += [s1_valid.eq(q_valid), s1["count"].eq(q["count"]),
+                     s1["tsh"].eq(q["tsum"] << F), s1["level"].eq(q["level"]),
+                     s1["gate"].eq(q["pre"] & (q["count"] != 0)), s1_win.eq(q_win)]
+        # mean +- thr_c and L thr_c (L <= 8: L[3] alone, or L[0..2]: two adders deep)
+        s2_valid = Signal()
+        s2 = {n: Signal(shape, name=f"e2_{n}", reset_less=True) for n, shape in (
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("level", 4),
+            ("gate", 1), ("hi", wide), ("lo", wide), ("lt", wide))}
+        s2_win = Signal(q_win.shape(), name="e2_win", reset_less=True)
+        t, lv = s1["thr"], s1["level"]
+        lt = Mux(lv[3], t << 3, Mux(lv[0], t, 0) + Mux(lv[1], t << 1, 0) + Mux(lv[2], t << 2, 0))
+        mean = s1_win.mean
+        m.d.sync += [s2_valid.eq(s1_valid), s2["count"].eq(s1["count"]),
+                     s2["tsh"].eq(s1["tsh"]), s2["level"].eq(lv), s2["gate"].eq(s1["gate"]),
+                     s2["hi"].eq(mean + t), s2["lo"].eq(mean - t), s2["lt"].eq(lt),
+                     s2_win.eq(s1_win)]
+        # K' before the clamp: mean +- thr_c - (L (half +- thr_c) >> 4), where L half is a
+        # multiple of 16: (L << (Q - 5)) + (+-L thr_c >> 4)
+        s3_valid = Signal()
+        s3 = {n: Signal(shape, name=f"e3_{n}", reset_less=True) for n, shape in (
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("gate", 1),
+            ("hi", wide), ("lo", wide))}
+        s3_win = Signal(q_win.shape(), name="e3_win", reset_less=True)
+        lhalf = s2["level"] << (Q - 5)
+        m.d.sync += [s3_valid.eq(s2_valid), s3["count"].eq(s2["count"]),
+                     s3["tsh"].eq(s2["tsh"]), s3["gate"].eq(s2["gate"]), s3_win.eq(s2_win),
+                     s3["hi"].eq(s2["hi"] - lhalf - (s2["lt"] >> 4)),
+                     s3["lo"].eq(s2["lo"] - lhalf - ((-s2["lt"]) >> 4))]
+        # the clamp to [-1, 2**Q - 1] (bit tests: negative, or a bit from Q up set)
+        assert cfg.k_min == -1 and cfg.k_max == (1 << Q) - 1
+
+        def clamp(v):
+            return Mux(v[-1], cfg.k_min, Mux(v[Q:-1].any(), cfg.k_max, v[:Q + 1]))
+        s4_valid = Signal()
+        s4 = {n: Signal(shape, name=f"e4_{n}", reset_less=True) for n, shape in (
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("gate", 1),
+            ("k_hi", signed(lay.k_bits)), ("k_lo", signed(lay.k_bits)), ("two", 1),
+            ("mode", ScoreMode), ("cmin", lay.count_bits))}
+        m.d.sync += [s4_valid.eq(s3_valid), s4["count"].eq(s3["count"]),
+                     s4["tsh"].eq(s3["tsh"]), s4["gate"].eq(s3["gate"]),
+                     s4["k_hi"].eq(clamp(s3["hi"])), s4["k_lo"].eq(clamp(s3["lo"])),
+                     s4["two"].eq(s3_win.two), s4["mode"].eq(s3_win.mode),
+                     s4["cmin"].eq(s3_win.cmin)]
+        # count * K' of both sides
+        shape = signed(cfg.widths()["count_times_K"][0])
+        p_hi = registered_product(m, "e_prod_hi", s4["count"], s4["k_hi"], shape, self._mult)
+        p_lo = registered_product(m, "e_prod_lo", s4["count"], s4["k_lo"], shape, self._mult)
+        p_valid = Signal()
+        p = {n: Signal(sh, name=f"e5_{n}", reset_less=True) for n, sh in (
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("gate", 1), ("two", 1),
+            ("mode", ScoreMode), ("cmin", lay.count_bits))}
+        m.d.sync += [p_valid.eq(s4_valid), *[p[n].eq(s4[n]) for n in p]]
+        # the compares, registered as the plain test's
+        d_valid = Signal()
+        d_hi, d_lo, d_gate = (Signal(name=n, reset_less=True) for n in ("e_hi", "e_lo", "e_gate"))
+        d_c_ok = Signal(reset_less=True)
+        d_mode = Signal(ScoreMode, reset_less=True)
+        d_t_ok = Signal()
+        m.d.sync += [d_valid.eq(p_valid), d_hi.eq(p["tsh"] > p_hi),
+                     d_lo.eq(p["two"] & (p["tsh"] < p_lo)), d_gate.eq(p["gate"]),
+                     d_c_ok.eq(p["count"] >= p["cmin"]), d_mode.eq(p["mode"])]
+        m.d.comb += d_t_ok.eq(d_gate & (d_hi | d_lo))
+        return d_valid, d_t_ok, d_c_ok, d_mode

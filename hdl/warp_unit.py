@@ -55,7 +55,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import COEFF_NAMES, TEST_NAMES, PipelineConfig
+from evcollide.golden.config import COEFF_NAMES, PipelineConfig
 from evcollide.golden.model import WarpUnit as GoldenWarp
 
 from .checks import reject
@@ -374,9 +374,8 @@ class WarpUnit(wiring.Component):
             if cfg.per_window_rank:
                 m.d.sync += hold.data.close.erode_rank.eq(
                     Mux(cur, bufs[1].erode_rank, bufs[0].erode_rank))
-            if cfg.per_window_test:
-                m.d.sync += [hold.data.close[n].eq(Mux(cur, bufs[1][n], bufs[0][n]))
-                             for n in TEST_NAMES]
+            m.d.sync += [hold.data.close[n].eq(Mux(cur, bufs[1][n], bufs[0][n]))
+                         for n in cfg.test_names]
 
         s0 = {
             "valid": Signal(name="in_valid"), "close": Signal(name="in_close"),

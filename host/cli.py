@@ -105,8 +105,8 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
     g.add_argument("--moving-edge-ref", action=argparse.BooleanOptionalAction, default=None,
                    help="a profile with ego-motion modes and the view clip: a rotating window "
                         "also tests the pixels outside the clip, each against the part of the "
-                        "window its scene was in view (float and golden engines, not yet "
-                        "rtl; off by default; --profile edge)")
+                        "window its scene was in view (every engine; off by default; "
+                        "--profile edge)")
     g.add_argument("--threshold-ms", type=float, default=None,
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,

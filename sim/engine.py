@@ -69,9 +69,6 @@ class RtlEngine:
             self.config = PipelineConfig.from_params(params, camera)
         except ValueError as e:
             raise InputError(f"rtl engine: {e}") from None
-        if self.config.edge_ref:
-            from evcollide.hdl.checks import EDGE_REF_MISSING
-            raise InputError(f"rtl engine: {EDGE_REF_MISSING}")
         self._log = log if log is not None else (
             lambda m: print(m, file=sys.stderr, flush=True))
         self._session = None

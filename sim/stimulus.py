@@ -29,7 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from evcollide.golden.config import PipelineConfig, WindowCoeffs
+from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT, PipelineConfig, WindowCoeffs
 from evcollide.golden.types import Camera, make_events
 
 __all__ = ["random_stream", "pixel_bursts", "sparse_stream", "threshold_ties", "window_list",
@@ -284,8 +284,30 @@ class CoeffPlan:
         def margin(top: int) -> int:
             r = float(rng.random())
             return 0 if r < 0.5 else top if r < 0.55 else int(rng.integers(1, top // 2 + 2))
-        return {"two_sided": int(rng.integers(0, 2)),
-                "floor": int(rng.integers(0, 2)) if cfg.floor_z else 0,
-                "clip_left": margin(cfg.acc_width), "clip_right": margin(cfg.acc_width),
-                "clip_top": margin(cfg.acc_height), "clip_bottom": margin(cfg.acc_height)}
+        out = {"two_sided": int(rng.integers(0, 2)),
+               "floor": int(rng.integers(0, 2)) if cfg.floor_z else 0,
+               "clip_left": margin(cfg.acc_width), "clip_right": margin(cfg.acc_width),
+               "clip_top": margin(cfg.acc_height), "clip_bottom": margin(cfg.acc_height)}
+        if cfg.edge_ref:
+            out.update(self._edge())
+        return out
+
+    def _edge(self) -> dict:
+        """An edge reference (configurations with ``edge_ref``): on four windows of five,
+        per border a strip that leaves over the window (up to about a third of the frame,
+        tilted along the border so it may grow, shrink or end there) or one that moves
+        inwards; off on the fifth."""
+        cfg, rng = self.config, self._rng
+        one = 1 << (EDGE_D_FRAC + EDGE_D_SHIFT)
+        out = {"edge_ref": int(rng.random() < 0.8)}
+        for s in ("left", "right", "top", "bottom"):
+            along = cfg.acc_height if s in ("left", "right") else cfg.acc_width
+            across = cfg.acc_width if s in ("left", "right") else cfg.acc_height
+            reach = max(2.0, across * cfg.binning / 3)
+            d = float(rng.uniform(-0.2, 1.0)) * reach
+            end = d + float(rng.uniform(-0.5, 0.5)) * reach
+            d0 = int(round(d * one))
+            out[f"edge_{s}_d0"] = d0
+            out[f"edge_{s}_dd"] = int(round((end - d) * one / max(along - 1, 1)))
+        return out
 

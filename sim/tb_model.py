@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evcollide.golden.config import COEFF_NAMES, TEST_NAMES, PipelineConfig, WindowCoeffs
+from evcollide.golden.config import COEFF_NAMES, PipelineConfig, WindowCoeffs
 from evcollide.golden.model import GoldenPipeline, MaskOutput, WarpUnit
 from evcollide.golden.types import EVENT_DTYPE
 from evcollide.hdl.codec import DecodedWindow
@@ -45,7 +45,7 @@ def decode_coeffs(config: PipelineConfig, raw: int, t_bits: int = 32) -> WindowC
     """The :class:`WindowCoeffs` of a raw ``coeffs`` payload."""
     lay = layouts(config, t_bits)
     names = ((*COEFF_NAMES, "thr_fx") + (("erode_rank",) if config.per_window_rank else ())
-             + (TEST_NAMES if config.per_window_test else ()))
+             + config.test_names)
     f = _fields(lay.coeffs, raw, names)
     if config.variable_windows:
         ln = lay.coeffs["len"]

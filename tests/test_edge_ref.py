@@ -1,8 +1,8 @@
 """The edge reference (``AlgorithmParams.edge_ref``): the float reference's view interval of
 each pixel and the time test it gives the strip outside the view clip; the golden model's
 integer form (per border a displacement linear along it from the host, the deficit in
-sixteenths); the RTL's
-refusal (it does not implement it yet)."""
+sixteenths). The RTL's Scanner against the golden model: tests/test_hdl_scanner_edge.py; the
+whole pipeline: tests/test_sim_fast.py."""
 
 from __future__ import annotations
 
@@ -173,14 +173,6 @@ def test_params_and_configs():
             edge_ref=1, edge_left_d0=1 << 25))
 
 
-def test_rtl_refuses_the_edge_reference():
-    from evcollide.hdl.scanner import Scanner as RtlScanner
-    cfg = PipelineConfig.from_params(PROFILES["default"].replace(moving_edge_ref=True),
-                                     (240, 180))
-    with pytest.raises(ValueError, match="does not implement the edge reference"):
-        RtlScanner(cfg)
-
-
 def test_golden_edge_level_by_hand():
     """Left border only, the scene within 10 px of it leaves over the window (``D = 10``): a
     pixel ``d`` columns in leaves after ``(d + 1/2) / 10`` of the window. Column 0: u 0.05, not
@@ -302,7 +294,6 @@ def test_golden_detections_as_the_float_reference():
 
 
 @pytest.mark.parametrize("extra, needle", [
-    (["--engine", "rtl"], "does not implement the edge reference"),
     (["--engine", "golden", "--duration", "0.02"], None),
     (["--no-moving-clip-view"], "--moving-edge-ref"),
     (["--profile", "still"], "--moving-edge-ref"),

@@ -344,3 +344,33 @@ def test_per_window_time_tests_every_window(small):
     plain = golden_windows(cfg, wins, [replace(c, **{n: 0 for n in TEST_NAMES})
                                        for c in coeffs])
     assert sum((g.score_mask != p.score_mask).any() for g, p in zip(exp, plain)) >= 3
+
+
+def test_edge_reference_every_window(small):
+    # The rotating windows' test with the edge reference: each coefficient set carries its
+    # displacement lines (CoeffPlan draws strips that leave, tilted along their borders, and
+    # windows without it); every window equal to the golden model, back to back and paced.
+    cfg = small.replace(window_min_us=800, morphology="open", erode_rank=8, support=1,
+                        per_window_rank=True, per_window_test=True, floor_z=1.0,
+                        edge_ref=True)
+    ev = random_stream(small, 10, seed=41, max_events=2 * small.pixels)
+    plan = CoeffPlan(cfg, 7)
+    wins, coeffs = length_windows(ev, (2000, 800, 1200, 800, 2000, 1600), plan)
+    got, _ = run_session(cfg, wins, coeffs)
+    exp = check_all(cfg, wins, coeffs, got, "edge reference")
+    assert len(exp) > 10 and sum(g.mask.sum() for g in exp) > 0
+    t0 = wins[0].t_start_us
+    off = cfg.pixels + 64
+
+    def due(w):  # 100 MHz: 100 clocks a microsecond
+        return {"due": off + (w.events["t"].astype(np.int64) - t0) * 100,
+                "tick_due": off + (w.t_end_us - t0) * 100}
+    got2, _ = run_session(cfg, wins, coeffs, due=due)
+    check_all(cfg, wins, coeffs, got2, "edge reference, paced")
+    # the draws reach the strips: the edge reference changes score masks
+    from dataclasses import replace
+    from evcollide.golden.config import EDGE_NAMES
+    plain_cfg = cfg.replace(edge_ref=False)
+    plain = golden_windows(plain_cfg, wins, [replace(c, **{n: 0 for n in EDGE_NAMES})
+                                             for c in coeffs])
+    assert sum(int((a.score_mask != b.score_mask).sum()) for a, b in zip(exp, plain)) > 20
