@@ -170,6 +170,16 @@ class EventPipeline(wiring.Component):
                 m.d.sync += [pend_valid.eq(1), pend.eq(i.payload)]
         wiring.connect(m, in_fifo.o_stream, clock.i_stream)
         wiring.connect(m, clock.o_stream, warp.i_stream)
+        coeff_in = self.i_coeff
+        if cfg.edge_ref:
+            # The edge reference's sets are twice as wide (426 bits on davis240): a register
+            # stage takes them first, so the board's coefficient FIFO, placed far from the
+            # WarpUnit, sees a registered ready (without it the fork's ready ran from the
+            # length FIFO through that FIFO's read side into the WarpUnit's buffer flags:
+            # 97.3 MHz, docs/board.md "Session 18").
+            m.submodules.coeff_reg = coeff_reg = StreamFIFO(self._lay.coeffs, 2)
+            wiring.connect(m, wiring.flipped(self.i_coeff), coeff_reg.i_stream)
+            coeff_in = coeff_reg.o_stream
         if cfg.variable_windows:
             # Per-window lengths: each coefficient set is forked, its ``len`` into a two-entry
             # FIFO of the WindowClock (which needs window k+1's length at window k's close),
@@ -177,7 +187,7 @@ class EventPipeline(wiring.Component):
             # (Three entries would place the board build differently: 97.5 MHz against 101.6,
             # docs/board.md "Session 11".)
             m.submodules.len_fifo = len_fifo = StreamFIFO(self._lay.window_len, 2)
-            ic, lf = self.i_coeff, len_fifo.i_stream
+            ic, lf = coeff_in, len_fifo.i_stream
             m.d.comb += [
                 warp.i_coeff.payload.eq(ic.payload),
                 lf.payload.eq(ic.payload.len),
@@ -186,6 +196,8 @@ class EventPipeline(wiring.Component):
                 ic.ready.eq(lf.ready & warp.i_coeff.ready),
             ]
             wiring.connect(m, len_fifo.o_stream, clock.i_len)
+        elif cfg.edge_ref:
+            wiring.connect(m, coeff_in, warp.i_coeff)
         else:
             wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
         wiring.connect(m, warp.o_stream, acc.i_stream)

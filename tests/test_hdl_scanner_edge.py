@@ -155,3 +155,28 @@ def test_edge_reference_tiny_frames_back_to_back(shape):
     bad = np.flatnonzero(out != exp)
     assert bad.size == 0, f"{shape}: bit {bad[0]} ({bad.size} differ)"
 
+
+
+def test_edge_reference_latency():
+    """Four clocks more than the clip-only test from the record to the first bit (the
+    strip pixel's K' before its products), at one bit a clock (the full-rate test)."""
+    from test_hdl_scanner import TEST_CFG
+    from evcollide.hdl.layouts import layouts
+    from evcollide.hdl.scanner import Scanner
+    from evcollide.hdl.testbench import run_simulation, stream_collect, stream_send
+    lat = []
+    for cfg in (TEST_CFG, EDGE_CFG):
+        dut = Scanner(cfg)
+        rec = layouts(cfg).window_info.const({"k_fx": 5, "n": 1})
+        cyc, got = [], {}
+
+        async def producer(ctx):
+            await stream_send(ctx, dut.i_info, [rec], cycles=cyc)
+
+        async def sinks(ctx):
+            ctx.set(dut.o_info.ready, 1)
+            got["b"] = await stream_collect(ctx, dut.o_stream, count=1)
+
+        run_simulation(dut, [producer, sinks], max_cycles=200, name="scanner_edge_latency")
+        lat.append(got["b"].cycles[0] - cyc[0])
+    assert lat[1] == lat[0] + 4, lat
