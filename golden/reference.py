@@ -263,14 +263,23 @@ def view_fraction(t_start_us: int, window_us: int, omega_cam, camera: Camera,
     return t_in, t_out
 
 
+#: The edge reference's depth ``D`` is measured at this fraction of the window
+#: (:func:`edge_slopes`).
+EDGE_SPAN_AT = 0.75
+
+
 def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
                 warp: str = "pinhole") -> dict:
     """The hardware's edge reference of a window (``WindowCoeffs`` fields
     ``edge_{left,right,top,bottom}_{d0,dd}``, :data:`evcollide.golden.config.EDGE_NAMES`),
     computed by the host as it computes the clip's margins. Per border, ``D`` is how far in
-    from the border the scene lies that reaches it at the window's last microsecond: the warp
-    of the border's two end pixels at that time (as events are warped), measured from the
-    border (0 or less where the scene moves inwards). ``D`` is taken linear along the border
+    from the border the scene lies that reaches it at the window's last microsecond, taken as
+    4/3 of the depth of the scene that reaches it at 3/4 of the window (``EDGE_SPAN_AT``): the
+    warp of the border's two end pixels at that time (as events are warped), measured from the
+    border (0 or less where the scene moves inwards). The pinhole flow slows towards the
+    frame's centre, so the exit is not quite linear in the depth; the line through the exit at
+    3/4 fits the strip's pixels in view for 1/2 to 1 of the window (the only ones tested)
+    twice as closely as the line through the exit at the end (docs/fixed-point.md). ``D`` is taken linear along the border
     (the pinhole flow's component across a border is nearly linear along it), as a function
     of where along it that scene lies *at the window start*, the frame the pixels are tested
     in: the line through the two warped end pixels. (Indexed by the border pixels' own place
@@ -299,9 +308,13 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
             px = along
             py = np.full(2, 0.0 if side == "top" else h - 1.0)
         ev = np.zeros(2, dtype=EVENT_DTYPE)
-        ev["x"], ev["y"], ev["t"] = px.astype(np.int64), py.astype(np.int64), int(window_us) - 1
+        # the scene that reaches the border at EDGE_SPAN_AT of the window, its depth scaled to
+        # the whole window (where the strip's tests are decided: see the docstring)
+        t_at = int(round(EDGE_SPAN_AT * (int(window_us) - 1)))
+        ev["x"], ev["y"], ev["t"] = px.astype(np.int64), py.astype(np.int64), t_at
         xw, yw = warp_window(ev, 0, omega, camera, warp)
-        move = {"left": xw - px, "right": px - xw, "top": yw - py, "bottom": py - yw}[side]
+        move = {"left": xw - px, "right": px - xw, "top": yw - py,
+                "bottom": py - yw}[side] * ((int(window_us) - 1) / max(t_at, 1))
         place = yw if side in ("left", "right") else xw      # where that scene is at the start
         # D at the border's first and last grid place, clamped into the fields' range with
         # room for dd's rounding (n - 1 steps of at most half a unit), so the line the

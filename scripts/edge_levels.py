@@ -5,8 +5,9 @@ the presets by default) is taken apart pixel by pixel over the strip that leaves
 (float ``0.5 <= u < 1``): ``u_float`` from :func:`evcollide.golden.reference.view_fraction`
 (the warp inverted, the window bisected), and the golden model's ``u = (d + 1/2) / D`` with
 ``D`` from the host's line along each border (:func:`~evcollide.golden.reference.edge_slopes`,
-as the Scanner steps it) and, for comparison, with ``D`` exact at every place along the
-border (each border pixel warped). Printed per rate: the strip's size, the mean and 95th
+as the Scanner steps it: the depth reached at ``EDGE_SPAN_AT`` of the window, scaled) and, for
+comparison, with the line through the depth reached at the window's end, and with that depth
+exact at every place along the border (each border pixel warped). Printed per rate: the strip's size, the mean and 95th
 percentile of ``|u - u_float|``, the share of strip pixels whose level (``u`` rounded down to
 sixteenths) equals the float's, the share within one, and the pixels whose testability
 (``u >= 1/2``) differs.
@@ -24,6 +25,7 @@ import numpy as np
 
 from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT
 from evcollide.golden.params import AlgorithmParams
+from evcollide.golden import reference
 from evcollide.golden.reference import edge_slopes, view_fraction
 from evcollide.golden.types import Camera
 from evcollide.golden.warp import warp_pinhole
@@ -65,9 +67,18 @@ def exact_depth(camera: Camera, window_us: int, omega):
     return lambda side, a: np.interp(a, *table[side])
 
 
-def line_depth(camera: Camera, window_us: int, omega, params: AlgorithmParams):
-    """``depth(side, place)``: the host's line (``edge_slopes``) as the Scanner steps it."""
-    e = edge_slopes(window_us, omega, camera, params)
+def line_depth(camera: Camera, window_us: int, omega, params: AlgorithmParams,
+               span_at: float | None = None):
+    """``depth(side, place)``: the host's line (``edge_slopes``) as the Scanner steps it;
+    ``span_at``: the fraction of the window at which the host measures ``D`` (default
+    ``EDGE_SPAN_AT``)."""
+    old = reference.EDGE_SPAN_AT
+    try:
+        if span_at is not None:
+            reference.EDGE_SPAN_AT = span_at
+        e = edge_slopes(window_us, omega, camera, params)
+    finally:
+        reference.EDGE_SPAN_AT = old
     one = float(1 << EDGE_D_FRAC)
     return lambda side, a: ((e[f"edge_{side}_d0"] + e[f"edge_{side}_dd"] * a)
                             >> EDGE_D_SHIFT) / one
@@ -94,8 +105,11 @@ def main(argv=None) -> int:
         u_f = (t_out - t_in + 1.0) / win
         strip = (u_f >= 0.5) & (u_f < 1.0)
         lv_f = np.floor(16 * (1 - u_f) + 1e-9)
-        for form, depth in (("host line", line_depth(cam, win, omega, params)),
-                            ("exact per place", exact_depth(cam, win, omega))):
+        for form, depth in ((f"host line, D at {reference.EDGE_SPAN_AT:g}",
+                             line_depth(cam, win, omega, params)),
+                            ("host line, D at the end", line_depth(cam, win, omega, params,
+                                                                   1.0)),
+                            ("exact per place, D at the end", exact_depth(cam, win, omega))):
             u = strip_u(shape, depth)
             du = np.abs(u - u_f)[strip]
             lv = np.floor(16 * (1 - u) + 1e-9)

@@ -210,16 +210,18 @@ def test_edge_slopes_against_the_view_interval():
         assert np.abs(u - (t_out + 1) / W).max() < 0.04, (col, u, (t_out + 1) / W)
 
 
-def test_edge_slopes_follow_the_scene_along_the_border():
+@pytest.mark.parametrize("rate", [(0.0, 0.0, 5.0), (0.0, 6.5, 0.0)])
+def test_edge_slopes_follow_the_scene_along_the_border(rate):
     """Under a roll the scene slides along the left and right borders as it leaves them, so
     ``D`` must be placed where that scene lies at the window start: the golden levels then
-    equal the float reference's (u rounded down to sixteenths) in most of the strip (79 %
-    measured; 12 % with ``D`` at the border pixel's own row) and are within one nearly
-    everywhere."""
+    are within one of the float reference's nearly everywhere (62 % with ``D`` at the border
+    pixel's own row). Under a yaw the flow slows towards the centre: ``D`` measured at 3/4 of
+    the window gets the testability (u >= 1/2) of all but 1 % of the strip right (6.5 % with
+    ``D`` measured at the end; scripts/edge_levels.py)."""
     cam = DAVIS240
     p = AlgorithmParams(window_us=W, threshold=0.15, two_sided=True, clip_view=True,
                         edge_ref=True)
-    roll = np.array([0.0, 0.0, 5.0])
+    roll = np.array(rate)
     cfg = PipelineConfig.from_params(p, cam)
     t_in, t_out = view_fraction(0, W, roll, cam, p)
     u = (t_out - t_in + 1.0) / W
@@ -236,6 +238,7 @@ def test_edge_slopes_follow_the_scene_along_the_border():
     assert ok.mean() > 0.95
     assert (np.abs(level - rounded) <= 1).mean() > 0.98
     assert (np.abs(level - want) <= 1).mean() > 0.98
+    assert (ok != (u[strip] >= 0.5)).mean() < 0.01
 
 
 def test_edge_displacement_must_stay_in_range_along_the_border():
