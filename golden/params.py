@@ -10,8 +10,8 @@ floating point, the golden model and the RTL in fixed point). Profiles:
   implemented by the golden model and the RTL. ``modes`` is its earlier name (session 10).
 * ``still``: the default of sessions 2-10, a still-camera detector whose ego-motion gate
   silences it while the camera rotates (the default's still mode, with a closing).
-* ``edge``: the default with the edge reference in its rotating windows (float reference and
-  golden model; not yet the RTL).
+* ``edge``: the default with the edge reference in its rotating windows (float reference,
+  golden model and RTL; not the default: its fixed-point form is looser, docs/fixed-point.md).
 * ``rotating``: the best single profile for a rotating camera (fast textured objects), with
   the same levers; it misses slow objects of a still camera.
   ``rotating_open``: its time-test-only variant, the base of the rank-erosion prototype.
@@ -115,8 +115,8 @@ class AlgorithmParams:
       at the window's first and last microsecond
       (:func:`evcollide.golden.reference.view_margins`); outside it (scene that leaves the
       view during the window, whose events are all early) no pixel passes the time test.
-    - ``edge_ref`` (needs ``clip_view``; the float reference and the golden model implement
-      it, the RTL not yet): outside the view clip's box a pixel is tested against the part of the
+    - ``edge_ref`` (needs ``clip_view``; the float reference, the golden model and the RTL
+      implement it): outside the view clip's box a pixel is tested against the part of the
       window its scene was in view, ``[t_in, t_out]``, instead of the whole window: its mean
       against ``(t_in + t_out) / 2`` (shifted by the global mean's offset from the window's
       middle) with the threshold scaled by ``u = (t_out - t_in) / W``; pixels with ``u <
@@ -374,8 +374,10 @@ PROFILES["default"] = PROFILES["modes"].replace(moving_two_sided=True, moving_fl
 PROFILES["strict"] = PROFILES["default"]
 # Session 17: the default with the edge reference in its rotating windows (the strip outside
 # the view clip tested against each pixel's own view interval; docs/evaluation.md, "The edge
-# reference": 90.6 -> 92.4 % detection area on the acceptance seeds). The float reference and
-# the golden model run it; the RTL does not yet, so it is not the default.
+# reference": 90.6 -> 92.4 % detection area on the acceptance seeds). The float reference,
+# the golden model and (since session 18) the RTL run it; it is not the default because its
+# fixed-point form agrees with the float window by window less than issue 4 asks (92.9 % of
+# identical detections at 10 rad/s against 95 %, docs/fixed-point.md).
 PROFILES["edge"] = PROFILES["default"].replace(moving_edge_ref=True)
 
 

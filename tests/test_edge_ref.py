@@ -310,3 +310,24 @@ def test_cli_refuses_what_has_no_edge_reference(extra, needle):
         return
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_rtl_engine_runs_the_edge_profile_as_the_golden_engine(tmp_path):
+    """`evaluate --profile edge --engine rtl` (the generated Verilog under Verilator, fed
+    the host's coefficient sets with their displacement lines) scores every window of a
+    rotating preset as the golden engine does, and the edge reference changes the scores
+    (against the default's, the same engines)."""
+    import json
+    docs = {}
+    for profile, engine in (("edge", "golden"), ("edge", "rtl"), ("default", "golden")):
+        out = tmp_path / f"{profile}_{engine}.json"
+        r = subprocess.run([sys.executable, "-m", "evcollide.host.cli", "evaluate", "--preset",
+                            "dynamic_3", "--seed", "1000", "--duration", "0.1", "--profile",
+                            profile, "--engine", engine, "--json", str(out)],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        docs[profile, engine] = json.loads(out.read_text())
+    g, r = docs["edge", "golden"], docs["edge", "rtl"]
+    assert g["overall"] == r["overall"] and g["presets"] == r["presets"]
+    assert g["overall"] != docs["default", "golden"]["overall"]
