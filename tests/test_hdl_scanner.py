@@ -244,21 +244,21 @@ def test_per_window_time_test_full_rate_and_backpressure():
     assert got2["bits"].payloads == got["bits"].payloads
 
 
-@pytest.mark.parametrize("shape", [(2, 1), (3, 1), (2, 2), (5, 1)])
-def test_per_window_time_test_tiny_frames_back_to_back(shape):
-    # Frames of fewer pixels than the read line: the windows' values sit in two slots by
-    # window parity, so a scan start waits while a read of the window two back is in flight.
-    # Records come back to back at full rate, each window with other values.
-    w, h = shape
-    cfg = TEST_CFG.replace(width=w, height=h)
+def tiny_frames_back_to_back(cfg, record=scan_record, more=None):
+    """16 windows of the frame of ``cfg``, records back to back at full rate, each window
+    with other values (``record(cfg, mean, coeffs)`` gives the record fields and the golden
+    test; ``more(rng, n)`` more coefficient fields of window ``n``), two of them empty: every
+    bit as the golden Scanner's, every bank cleared."""
+    w, h = cfg.width // cfg.binning, cfg.height // cfg.binning
     rng = np.random.default_rng(w * 10 + h)
     windows, extra, tests = [], [], []
     for n in range(16):
         mean = int(rng.integers(0, ((1 << cfg.time_bits) - 1) << cfg.frac_bits))
-        c = WindowCoeffs(thr_fx=int(rng.integers(0, cfg.thr_max // 4)), two_sided=n % 2,
-                         floor=(n // 2) % 2, clip_left=int(n % 3 == 2))
+        c = WindowCoeffs(**{"thr_fx": int(rng.integers(0, cfg.thr_max // 4)),
+                            "two_sided": n % 2, "floor": (n // 2) % 2,
+                            "clip_left": int(n % 3 == 2), **(more(rng, n) if more else {})})
         cfg.check_coeffs(c)
-        rec, tt = scan_record(cfg, mean, c)
+        rec, tt = record(cfg, mean, c)
         # (two empty windows: the test's banks alternate with the window's index)
         windows.append((rec.pop("k_fx"), *time_test_window(cfg, rng, mean, c), n in (7, 8)))
         extra.append(rec)
@@ -271,26 +271,35 @@ def test_per_window_time_test_tiny_frames_back_to_back(shape):
     out = np.array(got["bits"].payloads, dtype=bool)
     assert out.size == exp.size and exp.any() and not exp.all()
     bad = np.flatnonzero(out != exp)
-    assert bad.size == 0, f"{shape}: bit {bad[0]} ({bad.size} differ)"
+    assert bad.size == 0, f"{w} x {h}: bit {bad[0]} ({bad.size} differ)"
     assert len(done) == 14 and all(cleared)
+
+
+@pytest.mark.parametrize("shape", [(2, 1), (3, 1), (2, 2), (5, 1)])
+def test_per_window_time_test_tiny_frames_back_to_back(shape):
+    # Frames of fewer pixels than the read line: the windows' values sit in two slots by
+    # window parity, so a scan start waits while a read of the window two back is in flight.
+    tiny_frames_back_to_back(TEST_CFG.replace(width=shape[0], height=shape[1]))
+
+
+def first_bit_latency(cfg) -> int:
+    """Clocks from a one-record window's transfer to its first bit."""
+    dut = Scanner(cfg)
+    rec = layouts(cfg).window_info.const({"k_fx": 5, "n": 1})
+    cyc, got = [], {}
+
+    async def producer(ctx):
+        await stream_send(ctx, dut.i_info, [rec], cycles=cyc)
+
+    async def sinks(ctx):
+        ctx.set(dut.o_info.ready, 1)
+        got["b"] = await stream_collect(ctx, dut.o_stream, count=1)
+
+    run_simulation(dut, [producer, sinks], max_cycles=200, name="scanner_latency")
+    return got["b"].cycles[0] - cyc[0]
 
 
 def test_latency_unchanged_by_the_time_test():
     # the first bit as many clocks after the record's transfer on both kinds of configuration
-    lat = []
-    for cfg in (CFG, TEST_CFG):
-        dut = Scanner(cfg)
-        lay = layouts(cfg)
-        rec = lay.window_info.const({"k_fx": 5, "n": 1})
-        cyc, got = [], {}
-
-        async def producer(ctx):
-            await stream_send(ctx, dut.i_info, [rec], cycles=cyc)
-
-        async def sinks(ctx):
-            ctx.set(dut.o_info.ready, 1)
-            got["b"] = await stream_collect(ctx, dut.o_stream, count=1)
-
-        run_simulation(dut, [producer, sinks], max_cycles=200, name="scanner_latency")
-        lat.append(got["b"].cycles[0] - cyc[0])
+    lat = [first_bit_latency(cfg) for cfg in (CFG, TEST_CFG)]
     assert lat[0] == lat[1], f"latency {lat[1]} with the time test, {lat[0]} without"

@@ -12,7 +12,8 @@ from evcollide.golden.params import FLOOR_COUNTS
 from evcollide.hdl.layouts import ScoreMode
 from evcollide.hdl.testbench import Pacing
 
-from test_hdl_scanner import MODES, run_scanner, scan_record, time_test_window
+from test_hdl_scanner import (MODES, TEST_CFG, first_bit_latency, run_scanner, scan_record,
+                              time_test_window, tiny_frames_back_to_back)
 
 EDGE_CFG = PipelineConfig(width=40, height=30, per_window_test=True, floor_z=1.0,
                           edge_ref=True)
@@ -133,50 +134,14 @@ def test_edge_reference_full_rate_and_backpressure():
 
 @pytest.mark.parametrize("shape", [(2, 1), (3, 2)])
 def test_edge_reference_tiny_frames_back_to_back(shape):
-    w, h = shape
-    cfg = EDGE_CFG.replace(width=w, height=h)
-    rng = np.random.default_rng(w * 7 + h)
-    windows, extra, tests = [], [], []
-    for n in range(12):
-        mean = int(rng.integers(0, ((1 << cfg.time_bits) - 1) << cfg.frac_bits))
-        c = WindowCoeffs(thr_fx=int(rng.integers(0, cfg.thr_max // 4)), two_sided=n % 2,
-                         floor=(n // 2) % 2, clip_left=int(n % 3 != 0),
-                         clip_bottom=int(n % 4 == 1), **random_edges(rng, cfg, n))
-        cfg.check_coeffs(c)
-        rec, tt = edge_record(cfg, mean, c)
-        windows.append((rec.pop("k_fx"), *time_test_window(cfg, rng, mean, c), n == 6))
-        extra.append(rec)
-        tests.append(tt)
-    got, done, cleared = run_scanner(windows, ScoreMode.TIME, 1, cfg=cfg, extra=extra,
-                                     src=None)
-    exp = np.concatenate(golden_bits(cfg, windows, tests))
-    out = np.array(got["bits"].payloads, dtype=bool)
-    assert out.size == exp.size and exp.any() and not exp.all()
-    bad = np.flatnonzero(out != exp)
-    assert bad.size == 0, f"{shape}: bit {bad[0]} ({bad.size} differ)"
-
+    # (the slots of test_hdl_scanner's tiny frames, with the edge reference's values in them)
+    cfg = EDGE_CFG.replace(width=shape[0], height=shape[1])
+    tiny_frames_back_to_back(cfg, record=edge_record, more=lambda rng, n: {
+        **random_edges(rng, cfg, n), "clip_left": int(n % 3 != 0), "clip_bottom": int(n % 4 == 1)})
 
 
 def test_edge_reference_latency():
     """Four clocks more than the clip-only test from the record to the first bit (the
     strip pixel's K' before its products), at one bit a clock (the full-rate test)."""
-    from test_hdl_scanner import TEST_CFG
-    from evcollide.hdl.layouts import layouts
-    from evcollide.hdl.scanner import Scanner
-    from evcollide.hdl.testbench import run_simulation, stream_collect, stream_send
-    lat = []
-    for cfg in (TEST_CFG, EDGE_CFG):
-        dut = Scanner(cfg)
-        rec = layouts(cfg).window_info.const({"k_fx": 5, "n": 1})
-        cyc, got = [], {}
-
-        async def producer(ctx):
-            await stream_send(ctx, dut.i_info, [rec], cycles=cyc)
-
-        async def sinks(ctx):
-            ctx.set(dut.o_info.ready, 1)
-            got["b"] = await stream_collect(ctx, dut.o_stream, count=1)
-
-        run_simulation(dut, [producer, sinks], max_cycles=200, name="scanner_edge_latency")
-        lat.append(got["b"].cycles[0] - cyc[0])
+    lat = [first_bit_latency(cfg) for cfg in (TEST_CFG, EDGE_CFG)]
     assert lat[1] == lat[0] + 4, lat

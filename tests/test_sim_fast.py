@@ -56,6 +56,18 @@ def run_session(cfg, windows, coeffs, session=None, one_by_one=False, due=None):
             s.close()
 
 
+def paced(cfg, wins):
+    """``due`` for run_session: every event and tick offered at its own time at 100 MHz (100
+    clocks a microsecond), after a frame's worth of clocks."""
+    t0 = wins[0].t_start_us
+    off = cfg.pixels + 64
+
+    def due(w):
+        return {"due": off + (w.events["t"].astype(np.int64) - t0) * 100,
+                "tick_due": off + (w.t_end_us - t0) * 100}
+    return due
+
+
 @pytest.fixture(scope="module")
 def small():
     return small_config()[0]
@@ -111,13 +123,7 @@ def test_paced_no_stall(small):
     wins = window_list(small, ev)
     plan = CoeffPlan(small, 22)
     coeffs = [plan(w.index) for w in wins]
-    t0 = wins[0].t_start_us
-    off = small.pixels + 64
-
-    def due(w):  # 100 MHz: 100 clocks a microsecond
-        return {"due": off + (w.events["t"].astype(np.int64) - t0) * 100,
-                "tick_due": off + (w.t_end_us - t0) * 100}
-    got, s = run_session(small, wins, coeffs, due=due)
+    got, s = run_session(small, wins, coeffs, due=paced(small, wins))
     check_all(small, wins, coeffs, got, "paced")
     assert sum(r.stall_cycles for r in got) == 0, [r.stall_cycles for r in got]
     assert s.stall_cycles == 0
@@ -322,13 +328,7 @@ def test_per_window_time_tests_every_window(small):
     exp = check_all(cfg, wins, coeffs, got, "per-window time tests")
     assert len(exp) > 10 and sum(g.mask.sum() for g in exp) > 0
     assert sum(r.stall_cycles for r in got) > 0, "closes must wait for scans"
-    t0 = wins[0].t_start_us
-    off = cfg.pixels + 64
-
-    def due(w):  # 100 MHz: 100 clocks a microsecond
-        return {"due": off + (w.events["t"].astype(np.int64) - t0) * 100,
-                "tick_due": off + (w.t_end_us - t0) * 100}
-    got2, _ = run_session(cfg, wins, coeffs, due=due)
+    got2, _ = run_session(cfg, wins, coeffs, due=paced(cfg, wins))
     check_all(cfg, wins, coeffs, got2, "per-window time tests, paced")
     # one by one: the close-to-mask time within the frame bound (no clock more than without)
     got3, _ = run_session(cfg, wins, coeffs, one_by_one=True)
@@ -359,13 +359,7 @@ def test_edge_reference_every_window(small):
     got, _ = run_session(cfg, wins, coeffs)
     exp = check_all(cfg, wins, coeffs, got, "edge reference")
     assert len(exp) > 10 and sum(g.mask.sum() for g in exp) > 0
-    t0 = wins[0].t_start_us
-    off = cfg.pixels + 64
-
-    def due(w):  # 100 MHz: 100 clocks a microsecond
-        return {"due": off + (w.events["t"].astype(np.int64) - t0) * 100,
-                "tick_due": off + (w.t_end_us - t0) * 100}
-    got2, _ = run_session(cfg, wins, coeffs, due=due)
+    got2, _ = run_session(cfg, wins, coeffs, due=paced(cfg, wins))
     check_all(cfg, wins, coeffs, got2, "edge reference, paced")
     # the draws reach the strips: the edge reference changes score masks
     from dataclasses import replace
