@@ -195,10 +195,16 @@ _D240_DEFAULT = {"profile": "default", "frame": [240, 180]}
 _MODES = {"width": 16, "height": 12, "window_us": 2000, "window_min_us": 800,
           "morphology": "open", "erode_rank": 8, "per_window_rank": True, "support": 1,
           "per_window_test": True, "floor_z": 1.0}
+#: The same with the edge reference (session 18): each set also draws its displacement
+#: lines (strips that leave, tilted along their borders, or none).
+_EDGE = {**_MODES, "edge_ref": True}
 COCOTB_CASES = {
     # ego-motion modes: each window's length, erosion rank and time test from its set
     "top_16x12_modes": (_top(_MODES), "evcollide.sim.tb_pipeline", {"config": _MODES},
                         r".*test_random.*"),
+    # the same with the edge reference's lines in every set
+    "top_16x12_edge": (_top(_EDGE), "evcollide.sim.tb_pipeline", {"config": _EDGE},
+                       r".*test_random.*"),
     # every stimulus, every pacing, on a 16 x 12 frame (one 4x4 opening)
     "top_16x12_open": (_top(_SMALL), "evcollide.sim.tb_pipeline",
                        {"config": _SMALL, "scene_windows": 8, "scene_pixels": False},
