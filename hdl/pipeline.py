@@ -201,7 +201,17 @@ class EventPipeline(wiring.Component):
         else:
             wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
         wiring.connect(m, warp.o_stream, acc.i_stream)
-        wiring.connect(m, acc.o_info, mean.i_stream)
+        if cfg.edge_ref:
+            # The edge reference's records are wider (794 bits on davis240) and so spread
+            # further across the die: a register stage between the Accumulator and the
+            # MeanUnit gives the Accumulator's hand-off a registered ready (without it the
+            # davis240 build's critical path ran from the MeanUnit's state through the
+            # hand-off into the Accumulator's restart: 98.0 MHz, docs/board.md "Session 18").
+            m.submodules.info_reg = info_reg = StreamFIFO(self._lay.window_info, 2)
+            wiring.connect(m, acc.o_info, info_reg.i_stream)
+            wiring.connect(m, info_reg.o_stream, mean.i_stream)
+        else:
+            wiring.connect(m, acc.o_info, mean.i_stream)
         wiring.connect(m, mean.o_stream, scanner.i_info)
         wiring.connect(m, scanner.scan, acc.scan)
         if cfg.per_window_rank:
