@@ -269,12 +269,13 @@ EDGE_SPAN_AT = 0.75
 
 
 def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
-                warp: str = "pinhole") -> dict:
+                warp: str = "pinhole", span_at: float = EDGE_SPAN_AT) -> dict:
     """The hardware's edge reference of a window (``WindowCoeffs`` fields
     ``edge_{left,right,top,bottom}_{d0,dd}``, :data:`evcollide.golden.config.EDGE_NAMES`),
     computed by the host as it computes the clip's margins. Per border, ``D`` is how far in
     from the border the scene lies that reaches it at the window's last microsecond, taken as
-    4/3 of the depth of the scene that reaches it at 3/4 of the window (``EDGE_SPAN_AT``): the
+    4/3 of the depth of the scene that reaches it at 3/4 of the window (``span_at``,
+    default ``EDGE_SPAN_AT``): the
     warp of the border's two end pixels at that time (as events are warped), measured from the
     border (0 or less where the scene moves inwards). The pinhole flow slows towards the
     frame's centre, so the exit is not quite linear in the depth; the line through the exit at
@@ -310,7 +311,7 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
         ev = np.zeros(2, dtype=EVENT_DTYPE)
         # the scene that reaches the border at EDGE_SPAN_AT of the window, its depth scaled to
         # the whole window (where the strip's tests are decided: see the docstring)
-        t_at = int(round(EDGE_SPAN_AT * (int(window_us) - 1)))
+        t_at = int(round(span_at * (int(window_us) - 1)))
         ev["x"], ev["y"], ev["t"] = px.astype(np.int64), py.astype(np.int64), t_at
         xw, yw = warp_window(ev, 0, omega, camera, warp)
         move = {"left": xw - px, "right": px - xw, "top": yw - py,

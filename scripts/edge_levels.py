@@ -72,13 +72,8 @@ def line_depth(camera: Camera, window_us: int, omega, params: AlgorithmParams,
     """``depth(side, place)``: the host's line (``edge_slopes``) as the Scanner steps it;
     ``span_at``: the fraction of the window at which the host measures ``D`` (default
     ``EDGE_SPAN_AT``)."""
-    old = reference.EDGE_SPAN_AT
-    try:
-        if span_at is not None:
-            reference.EDGE_SPAN_AT = span_at
-        e = edge_slopes(window_us, omega, camera, params)
-    finally:
-        reference.EDGE_SPAN_AT = old
+    e = edge_slopes(window_us, omega, camera, params,
+                    span_at=reference.EDGE_SPAN_AT if span_at is None else span_at)
     one = float(1 << EDGE_D_FRAC)
     return lambda side, a: ((e[f"edge_{side}_d0"] + e[f"edge_{side}_dd"] * a)
                             >> EDGE_D_SHIFT) / one
