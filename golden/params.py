@@ -42,6 +42,11 @@ FLOOR_Z_MAX = 3.0
 #: scene is in view for at least this fraction of the window (shorter: too few events to
 #: judge; such pixels pass nothing, as under the clip alone).
 EDGE_REF_MIN = 0.5
+#: How the float reference finds a strip pixel's view fraction ``u`` (``edge_form``):
+#: ``linear`` (the default) from each border's depth line, the form the golden model and the
+#: RTL quantise (:func:`evcollide.golden.reference.edge_view`); ``exact`` by inverting the
+#: warp per pixel (:func:`evcollide.golden.reference.view_fraction`, session 17's study form).
+EDGE_FORMS = ("linear", "exact")
 
 
 def check_floor_z(name: str, z) -> float:
@@ -162,6 +167,7 @@ class AlgorithmParams:
     moving_clip_view: bool = False
     edge_ref: bool = False
     moving_edge_ref: bool = False
+    edge_form: str = "linear"
     motion_switch_rad_s: float = 0.04
     motion_lookback_us: int = 10_000
 
@@ -228,6 +234,12 @@ class AlgorithmParams:
                            or self.moving_edge_ref or float(self.moving_floor_z) > 0):
             raise ValueError("moving_two_sided, moving_floor_z, moving_clip_view and "
                              "moving_edge_ref need ego-motion modes (moving_window_us)")
+        if self.edge_form not in EDGE_FORMS:
+            raise ValueError(f"edge_form must be one of {', '.join(EDGE_FORMS)}, not "
+                             f"{self.edge_form!r}")
+        if self.edge_ref and self.edge_form == "linear" and self.warp_reference != "start":
+            raise ValueError("edge_ref's linear form needs warp_reference 'start' (the scene "
+                             "at every warped pixel is in view at the window start)")
         if self.edge_ref and not self.clip_view:
             raise ValueError("edge_ref needs clip_view (it tests the pixels outside the clip)")
         if self.moving_edge_ref and not self.moving_clip_view:

@@ -47,7 +47,7 @@ from .types import EVENT_DTYPE, Camera
 from .warp import warp_none, warp_pinhole, warp_seed
 
 __all__ = ["WindowImages", "process_window", "warp_window", "view_margins", "clip_mask",
-           "view_fraction", "edge_slopes"]
+           "view_fraction", "edge_depths", "edge_slopes", "edge_view"]
 
 # Above this, the exact int64 form of the time test could overflow: fall back to float64.
 _INT_LIMIT = 2 ** 62
@@ -268,35 +268,28 @@ def view_fraction(t_start_us: int, window_us: int, omega_cam, camera: Camera,
 EDGE_SPAN_AT = 0.75
 
 
-def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
+def edge_depths(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
                 warp: str = "pinhole", span_at: float = EDGE_SPAN_AT) -> dict:
-    """The hardware's edge reference of a window (``WindowCoeffs`` fields
-    ``edge_{left,right,top,bottom}_{d0,dd}``, :data:`evcollide.golden.config.EDGE_NAMES`),
-    computed by the host as it computes the clip's margins. Per border, ``D`` is how far in
-    from the border the scene lies that reaches it at the window's last microsecond, taken as
-    4/3 of the depth of the scene that reaches it at 3/4 of the window (``span_at``,
-    default ``EDGE_SPAN_AT``): the
-    warp of the border's two end pixels at that time (as events are warped), measured from the
-    border (0 or less where the scene moves inwards). The pinhole flow slows towards the
-    frame's centre, so the exit is not quite linear in the depth; the line through the exit at
-    3/4 fits the strip's pixels in view for 1/2 to 1 of the window (the only ones tested)
-    twice as closely as the line through the exit at the end (docs/fixed-point.md). ``D`` is taken linear along the border
-    (the pinhole flow's component across a border is nearly linear along it), as a function
-    of where along it that scene lies *at the window start*, the frame the pixels are tested
+    """The edge reference's depth ``D`` per border of a window, in pixels, as the line along
+    the border that the hardware steps along: ``{side: (D at the first grid place, D at the
+    last)}`` for ``side`` in left, right, top, bottom (``(0, 0)`` where it cannot be placed).
+    ``D`` is how far in from the border the scene lies that reaches it at the window's last
+    microsecond, taken as 4/3 of the depth of the scene that reaches it at 3/4 of the window
+    (``span_at``, default ``EDGE_SPAN_AT``): the warp of the border's two end pixels at that
+    time (as events are warped), measured from the border (0 or less where the scene moves
+    inwards). The pinhole flow slows towards the frame's centre, so the exit is not quite
+    linear in the depth; the line through the exit at 3/4 fits the strip's pixels in view for
+    1/2 to 1 of the window (the only ones tested) twice as closely as the line through the
+    exit at the end (docs/fixed-point.md). ``D`` is taken linear along the border (the
+    pinhole flow's component across a border is nearly linear along it), as a function of
+    where along it that scene lies *at the window start*, the frame the pixels are tested
     in: the line through the two warped end pixels. (Indexed by the border pixels' own place
     instead, a roll, which moves the scene along the border as it leaves, gets levels one
-    off in most of the strip.) It is given as ``d0`` (at the border's first grid row or
-    column) and ``dd`` (its change per grid step) with ``EDGE_D_FRAC + EDGE_D_SHIFT``
-    fraction bits. A pixel ``d`` pixels from the
-    border then leaves after ``u = (d + 1/2) / D`` of the window, the line through the
-    border's exit at the start and the scene at ``D`` leaving at the end
-    (:meth:`evcollide.golden.model.Scanner.edge_level`). The warp reference must be the window
-    start (every warped pixel is in view then); the float reference computes each pixel's
-    exact interval instead (:func:`view_fraction`)."""
-    from .config import EDGE_D_FRAC, EDGE_D_SHIFT
+    off in most of the strip.) A pixel ``d`` pixels from the border then leaves after ``u =
+    (d + 1/2) / D`` of the window, the line through the border's exit at the start and the
+    scene at ``D`` leaving at the end (:func:`edge_view`). The warp reference must be the
+    window start (every warped pixel is in view then)."""
     w, h, b = int(camera.width), int(camera.height), int(params.binning)
-    scale = float(1 << (EDGE_D_FRAC + EDGE_D_SHIFT))
-    top = (1 << 25) - 1
     omega = np.asarray(omega_cam, dtype=np.float64).reshape(3)
     out = {}
     for side in ("left", "right", "top", "bottom"):
@@ -309,7 +302,7 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
             px = along
             py = np.full(2, 0.0 if side == "top" else h - 1.0)
         ev = np.zeros(2, dtype=EVENT_DTYPE)
-        # the scene that reaches the border at EDGE_SPAN_AT of the window, its depth scaled to
+        # the scene that reaches the border at span_at of the window, its depth scaled to
         # the whole window (where the strip's tests are decided: see the docstring)
         t_at = int(round(span_at * (int(window_us) - 1)))
         ev["x"], ev["y"], ev["t"] = px.astype(np.int64), py.astype(np.int64), t_at
@@ -317,20 +310,64 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
         move = {"left": xw - px, "right": px - xw, "top": yw - py,
                 "bottom": py - yw}[side] * ((int(window_us) - 1) / max(t_at, 1))
         place = yw if side in ("left", "right") else xw      # where that scene is at the start
-        # D at the border's first and last grid place, clamped into the fields' range with
-        # room for dd's rounding (n - 1 steps of at most half a unit), so the line the
-        # hardware steps along stays in range to the far end (PipelineConfig.check_coeffs)
         grid = n // b
-        ends = np.zeros(2)
+        ends = (0.0, 0.0)
         if np.isfinite(move).all() and np.isfinite(place).all() and place[1] - place[0] > 0.5:
             slope = (move[1] - move[0]) / (place[1] - place[0])
-            ends = move[0] + slope * (np.array([0.0, (grid - 1) * b]) - place[0])
+            e = move[0] + slope * (np.array([0.0, (grid - 1) * b]) - place[0])
+            ends = (float(e[0]), float(e[1]))
+        out[side] = ends
+    return out
+
+
+def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmParams,
+                warp: str = "pinhole", span_at: float = EDGE_SPAN_AT) -> dict:
+    """The hardware's edge reference of a window (``WindowCoeffs`` fields
+    ``edge_{left,right,top,bottom}_{d0,dd}``, :data:`evcollide.golden.config.EDGE_NAMES`),
+    computed by the host as it computes the clip's margins: the lines of
+    :func:`edge_depths` as ``d0`` (``D`` at the border's first grid row or column) and ``dd``
+    (its change per grid step) with ``EDGE_D_FRAC + EDGE_D_SHIFT`` fraction bits
+    (:meth:`evcollide.golden.model.Scanner.edge_level`). Both ends are clamped into the
+    fields' range with room for ``dd``'s rounding (``n - 1`` steps of at most half a unit),
+    so the line the hardware steps along stays in range to the far end
+    (``PipelineConfig.check_coeffs``)."""
+    from .config import EDGE_D_FRAC, EDGE_D_SHIFT
+    w, h, b = int(camera.width), int(camera.height), int(params.binning)
+    scale = float(1 << (EDGE_D_FRAC + EDGE_D_SHIFT))
+    top = (1 << 25) - 1
+    out = {}
+    for side, ends in edge_depths(window_us, omega_cam, camera, params, warp,
+                                  span_at).items():
+        grid = (h if side in ("left", "right") else w) // b
         lim = top - grid
         d0, d1 = (int(min(max(round(v * scale), -lim), lim)) for v in ends)
         out[f"edge_{side}_d0"] = d0
         dd = int(round((d1 - d0) / max(grid - 1, 1)))
         out[f"edge_{side}_dd"] = min(max(dd, -top - 1), top)     # (frames under 3 px)
     return out
+
+
+def edge_view(depths: dict, shape: tuple[int, int], binning: int, pixels) -> np.ndarray:
+    """The edge reference's view fraction ``u`` of grid ``pixels`` (flat indices of a
+    ``shape`` (rows, columns) grid of binning ``binning``) from the borders' depth lines
+    ``depths`` (:func:`edge_depths`): per border, with the pixel's distance ``d`` from it in
+    grid units and ``D`` the line's value at its place along it, ``u = (b d + 1/2) / D``
+    where ``D > 0`` and that is below 1; the smallest over the borders, 1 where it leaves by
+    none. This is the hardware's form in float (the golden model rounds ``D`` to
+    ``EDGE_D_FRAC`` bits and ``1 - u`` to sixteenths)."""
+    gh, gw = shape
+    b = int(binning)
+    idx = np.asarray(pixels, dtype=np.int64)
+    col, row = idx % gw, idx // gw
+    u = np.ones(idx.shape)
+    for side, d, a, grid in (("left", col, row, gh), ("right", gw - 1 - col, row, gh),
+                             ("top", row, col, gw), ("bottom", gh - 1 - row, col, gw)):
+        e0, e1 = depths[side]
+        disp = e0 + (e1 - e0) * a / max(grid - 1, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uk = np.where(disp > 0, (b * d + 0.5) / np.where(disp > 0, disp, 1.0), 1.0)
+        u = np.minimum(u, uk)
+    return u
 
 
 def clip_mask(shape: tuple[int, int], margins: tuple[int, int, int, int]) -> np.ndarray:
@@ -354,9 +391,15 @@ def _edge_test(time_ok, keep, act, c_act, ts_act, g_mean, thr, t_start_us, windo
     if not np.any(sel):
         return
     pix = act[sel]
-    t_in, t_out = view_fraction(t_start_us, window_us, omega, camera, params, warp,
-                                t_origin_us, omega_seed, slope, pixels=pix)
-    u = (t_out - t_in + 1.0) / window_us           # inclusive microseconds, 1 in full view
+    if params.edge_form == "exact":
+        t_in, t_out = view_fraction(t_start_us, window_us, omega, camera, params, warp,
+                                    t_origin_us, omega_seed, slope, pixels=pix)
+        u = (t_out - t_in + 1.0) / window_us       # inclusive microseconds, 1 in full view
+    else:
+        # the hardware's form: the interval [0, u W) from the borders' depth lines
+        u = edge_view(edge_depths(window_us, omega, camera, params, warp), keep.shape,
+                      params.binning, pix)
+        t_in, t_out = np.zeros(u.shape), u * window_us - 1.0
     c = c_act[sel]
     thr_c = floor_threshold(thr, c, params.floor_z)      # thr everywhere when z is 0
     ref = (t_in + t_out) / 2 + (g_mean - (window_us - 1) / 2)

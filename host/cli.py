@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evcollide.golden.params import (FLOOR_Z_MAX, MORPHOLOGIES, PROFILES, SCORES,
+from evcollide.golden.params import (EDGE_FORMS, FLOOR_Z_MAX, MORPHOLOGIES, PROFILES, SCORES,
                                      WARP_REFERENCES, WARPS, profile)
 from evcollide.golden.types import Camera
 from evcollide.host.errors import InputError, write_json
@@ -107,6 +107,11 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                         "also tests the pixels outside the clip, each against the part of the "
                         "window its scene was in view (every engine; off by default; "
                         "--profile edge)")
+    g.add_argument("--edge-form", choices=EDGE_FORMS, default=None,
+                   help="the float engine's view fraction of a strip pixel under the edge "
+                        "reference: linear (the default: from each border's depth line, the "
+                        "form the golden model and the RTL quantise) or exact (the warp "
+                        "inverted per pixel)")
     g.add_argument("--threshold-ms", type=float, default=None,
                    help="time-score threshold (2 ms at a 10 ms window, scaled with it)")
     g.add_argument("--adaptive-a", type=float, default=None,
@@ -247,6 +252,8 @@ def _params(args):
             params = params.replace(moving_window_us=moving_us)
         except ValueError as e:
             raise InputError.option("--moving-window-ms", str(e)) from None
+    if getattr(args, "edge_form", None) is not None:
+        params = params.replace(edge_form=args.edge_form)
     if moving_test:
         try:
             params = params.replace(**moving_test)

@@ -13,11 +13,13 @@ import sys
 import numpy as np
 import pytest
 
-from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT, EDGE_NAMES, PipelineConfig
+from evcollide.golden.config import (EDGE_D_FRAC, EDGE_D_SHIFT, EDGE_LEVELS, EDGE_NAMES,
+                                     PipelineConfig)
 from evcollide.golden.model import EdgeTest, GoldenPipeline, Scanner
 from evcollide.golden.params import EDGE_REF_MIN, PROFILES, AlgorithmParams
-from evcollide.golden.reference import (_unwarp, clip_mask, edge_slopes, process_window,
-                                        view_fraction, view_margins)
+from evcollide.golden.reference import (_unwarp, clip_mask, edge_depths, edge_slopes,
+                                        edge_view, process_window, view_fraction,
+                                        view_margins)
 from evcollide.host.cluster import cluster_mask
 from evcollide.host.coeffs import window_coeffs
 from evcollide.golden.types import Camera, make_events
@@ -239,6 +241,62 @@ def test_edge_slopes_follow_the_scene_along_the_border(rate):
     assert (np.abs(level - rounded) <= 1).mean() > 0.98
     assert (np.abs(level - want) <= 1).mean() > 0.98
     assert (ok != (u[strip] >= 0.5)).mean() < 0.01
+
+
+@pytest.mark.parametrize("rate", [(0.0, 0.0, 5.0), (0.0, 6.5, 0.0), (-4.0, 5.0, 2.0)])
+def test_golden_levels_quantise_the_float_linear_form(rate):
+    """The float reference's default form (``edge_form`` linear: ``u`` from each border's
+    depth line, :func:`edge_view`) is what the golden model quantises: every strip pixel's
+    level is ``EDGE_LEVELS (1 - u)`` rounded to the nearest (but where ``D``'s rounding to
+    ``EDGE_D_FRAC`` bits moves it: a pixel or less from its line's zero), and its
+    testability is ``u >= 1/2`` (but for one pixel in a thousand). The exact form
+    (``edge_form`` exact, the warp inverted per pixel) stays within a few hundredths of it
+    on the pixels both test."""
+    cam = DAVIS240
+    p = AlgorithmParams(window_us=W, threshold=0.15, two_sided=True, clip_view=True,
+                        edge_ref=True)
+    om = np.array(rate)
+    cfg = PipelineConfig.from_params(p, cam)
+    keep = clip_mask((180, 240), view_margins(0, W, om, cam, p))
+    strip = np.flatnonzero(~keep.ravel())
+    assert strip.size > 500
+    u = edge_view(edge_depths(W, om, cam, p), (180, 240), 1, strip)
+    e = edge_slopes(W, om, cam, p)
+    names = ("left", "right", "top", "bottom")
+    et = EdgeTest(d0=tuple(e[f"edge_{s}_d0"] for s in names),
+                  dd=tuple(e[f"edge_{s}_dd"] for s in names), hi=(0,) * 5, lo=(0,) * 5,
+                  d_hi=(0,) * 5, d_lo=(0,) * 5)
+    level, ok = Scanner(cfg).edge_level(et, strip % 240, strip // 240, (180, 240))
+    assert (ok != (u >= 0.5)).mean() < 1e-3
+    t = ok & (u < 1.0)
+    assert t.sum() > 300
+    err = np.abs(level[t] - EDGE_LEVELS * (1 - u[t]))
+    # (beyond the half level only where D is a pixel or less, near its line's zero)
+    assert (err <= 0.5 + 1e-3).mean() > 0.99 and err.max() < 1.0
+    t_in, t_out = view_fraction(0, W, om, cam, p, pixels=strip)
+    exact = (t_out - t_in + 1.0) / W
+    both = t & (exact >= 0.5)
+    assert np.abs(exact[both] - u[both]).mean() < 0.02
+
+
+def test_edge_form_exact_is_the_study_form():
+    """``edge_form`` exact tests the strip against each pixel's exact view interval, linear
+    against the depth lines: both pass the strip scene's late pixel A; the forms differ only
+    in the strip; the linear form needs the window start as the warp reference."""
+    cam = DAVIS240
+    ev, ca, cc = _strip_scene(cam)
+    base = AlgorithmParams(window_us=W, threshold=0.15, morphology="none", two_sided=True,
+                           floor_z=1.0, clip_view=True, edge_ref=True)
+    lin = process_window(ev, 0, YAW, cam, base).score_mask
+    ex = process_window(ev, 0, YAW, cam, base.replace(edge_form="exact")).score_mask
+    assert lin[60, ca] and ex[60, ca] and not lin[80, cc] and not ex[80, cc]
+    keep = clip_mask((180, 240), view_margins(0, W, YAW, cam, base))
+    assert (lin[keep] == ex[keep]).all()
+    with pytest.raises(ValueError, match="edge_form must be one of"):
+        base.replace(edge_form="bisect")
+    with pytest.raises(ValueError, match="linear form needs warp_reference 'start'"):
+        base.replace(warp_reference="centre")
+    base.replace(warp_reference="centre", edge_form="exact")
 
 
 def test_edge_displacement_must_stay_in_range_along_the_border():
