@@ -33,14 +33,15 @@ Window close (``CLOSE`` item from the WarpUnit): the input stops (``ready`` low)
 pipeline is empty (``R + F + 2`` = 13 clocks: the emptiness flag is registered), then a
 :data:`Layouts.window_info` record is loaded into the output register ``o_info`` (window
 counters, ``thr_fx`` and the other coefficient fields of the CLOSE (``erode_rank``, the
-time test's), totals ``n``/``s``, ``saturated``, ``bank``, ``empty = (n == 0)``, ``stalls``)
-and the totals restart. A non-empty window hands its bank to the Scanner and the
-accumulator swaps to the other bank, which must be clean: if the Scanner has not finished
-clearing it (window k+1 closed before the scan of window k ended), or ``o_info`` still holds the
-previous record, the close waits; every clock it waits (after the drain) is counted in that
-window's ``stalls``. An empty window keeps its bank (nothing was written), so runs of empty
-windows cost no scan and no swap. Hence the bank of window k is not ``k % 2`` as in the golden
-model but toggles at each non-empty window: the observable results are the same.
+time test's: ``Layouts.record_test_names``), totals ``n``/``s``, ``saturated``, ``bank``,
+``empty = (n == 0)``, ``stalls``) and the totals restart. A non-empty window hands its bank
+to the Scanner and the accumulator swaps to the other bank, which must be clean: if the
+Scanner has not finished clearing it (window k+1 closed before the scan of window k ended), or
+``o_info`` still holds the previous record, the close waits; every clock it waits (after the
+drain) is counted in that window's ``stalls``. An empty window keeps its bank (nothing was
+written), so runs of empty windows cost no scan and no swap. Hence the bank of window k is not
+``k % 2`` as in the golden model but toggles at each non-empty window: the observable results
+are the same.
 
 Reset: registers restart, and before the first event both banks are cleared, one address a
 clock (``pixels`` clocks, ``i_stream`` not ready meanwhile), so a reset in the middle of a window
@@ -114,6 +115,11 @@ class Accumulator(wiring.Component):
     ``i_stream`` (``Layouts.warp_item``), ``o_info``
     (``Layouts.window_info``), ``scan`` (``In(ScanPort)``), ``acc_bank`` and ``busy`` (status).
     """
+
+    #: The most windows whose CLOSE it has taken and whose record has not left ``o_info``: the
+    #: CLOSE being drained or waiting for its hand-off (no item is taken meanwhile) and the
+    #: record in the ``o_info`` register.
+    WINDOWS_HELD = 2
 
     def __init__(self, config: PipelineConfig, lanes=None, t_bits: int = 32,
                  poison_collisions: bool = False, bank_primitive: str = "memory"):
@@ -310,7 +316,7 @@ class Accumulator(wiring.Component):
                 o.payload.thr_fx.eq(c.thr_fx),
                 *([o.payload.erode_rank.eq(c.erode_rank)] if self._config.per_window_rank
                   else []),
-                *[o.payload[n].eq(c[n]) for n in self._config.test_names],
+                *[o.payload[n].eq(c[n]) for n in lay.record_test_names],
                 o.payload.saturated.eq(sat),
                 o.payload.stalls.eq(stalls),
                 o.payload.n.eq(n_tot),

@@ -15,18 +15,24 @@ Streams (producer -> consumer):
   ``x, y, dt, tau``; for a window close ``window, events_in, invalid, overflow``.
 * ``warp_item`` (WarpUnit -> Accumulator): events as ``addr, tau``; closes additionally carry
   ``out_of_frame`` and the window's ``thr_fx``.
-* ``window_info`` (Accumulator -> MeanUnit -> Scanner -> MaskOutput): one record per window
-  (its status counters, totals ``n``/``s`` of every event in the frame, ``stored`` (events
-  stored, not saturated), ``bank``, ``empty``, and ``mean_fx``/``k_fx`` once the MeanUnit
-  filled them in).
-* ``coeffs`` (host -> WarpUnit): one window's six raw warp coefficients and ``thr_fx``; on a
+* ``window_info`` (Accumulator -> MeanUnit -> Scanner): one record per window (its status
+  counters, totals ``n``/``s`` of every event in the frame, ``stored`` (events stored, not
+  saturated), ``bank``, ``empty``, and ``mean_fx``/``k_fx`` once the MeanUnit filled them in).
+* ``scan_info`` (MeanUnit and edge FIFO -> Scanner -> status FIFO): the window record as the
+  Scanner reads it: with the edge reference ``window_info`` and the window's ``edge`` fields,
+  joined at the Scanner's input; elsewhere ``window_info`` itself. ``status_info`` (status FIFO -> MaskOutput): the
+  part the MaskOutput reads.
+* ``coeffs`` (host -> pipeline): one window's six raw warp coefficients and ``thr_fx``; on a
   configuration with per-window lengths also ``len`` (``window_len``: the window's length in
   microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock; with
   per-window ranks ``erode_rank``; with per-window time tests ``two_sided``, ``floor`` and the
   clip margins (``TEST_NAMES``), with the edge reference also its switch and each border's
-  displacement line (``EDGE_NAMES``, ``PipelineConfig.test_names``), which travel through the
-  CLOSE item and the window record (there with the MeanUnit's ``k_lo_fx``, ``small_hi``,
-  ``small_lo``, and with the edge reference ``edge_thr``) to the Scanner.
+  displacement line (``EDGE_NAMES``; all of them ``PipelineConfig.test_names``). The test's
+  fields (``record_test_names``) travel through the CLOSE item and the window record (there
+  with the MeanUnit's ``k_lo_fx``, ``small_hi``, ``small_lo``, and with the edge reference
+  ``edge_thr``) to the Scanner; the edge reference's (``edge``) are forked from the set at the
+  top level into a FIFO beside the records and rejoin the record at the Scanner
+  (:class:`~.pipeline.EventPipeline`). ``warp_coeffs`` (-> WarpUnit) is the set without them.
 * ``mask_word`` (MaskOutput -> host): :class:`MaskWordKind` ``kind`` and ``data``
   (``word_bits`` wide); a ``PIXEL`` word's data is a ``pixel`` struct (``col``, ``row``).
 """
@@ -173,7 +179,16 @@ class Layouts:
                       #: the edge reference: d0 and dd in [-2**25, 2**25) (check_coeffs)
                       **{n: unsigned(1) if n == "edge_ref" else signed(EDGE_FIELD_BITS)
                          for n in EDGE_NAMES}}
-        test = {n: clip_shape[n] for n in config.test_names}
+        #: The per-window test's fields that travel inside the records (the CLOSE item, the
+        #: window record): ``config.test_names`` without the edge reference's, which travel
+        #: beside them (``edge``).
+        self.record_test_names = tuple(n for n in config.test_names if n not in EDGE_NAMES)
+        test = {n: clip_shape[n] for n in self.record_test_names}
+        edge = {n: clip_shape[n] for n in config.test_names if n in EDGE_NAMES}
+        #: The edge reference's fields of one window (``config.edge_ref``; else None): the
+        #: switch and the four borders' ``d0``, ``dd``. The pipeline forks them from the
+        #: coefficient set into its edge FIFO and joins them to the record at the Scanner.
+        self.edge = data.StructLayout(edge) if edge else None
         #: ``c * K(c)`` of pixels of ``c = 1..FLOOR_COUNTS`` events (at most ``4 K``).
         self.small_prod = data.ArrayLayout(signed(self.k_bits + 2), FLOOR_COUNTS)
         #: the edge reference's thresholds ``thr_c`` of ``c = 1..FLOOR_COUNTS`` (the MeanUnit's
@@ -217,13 +232,21 @@ class Layouts:
             "window_us": unsigned(max(1, config.window_us.bit_length())),
             "time_mult": unsigned(config.mult_bits),
         })
-        self.coeffs = data.StructLayout({
+        warp_coeffs = {
             **{n: signed(self.coeff_bits[n]) for n in COEFF_NAMES},
             "thr_fx": signed(self.thr_bits),
             **({"len": self.window_len} if config.variable_windows else {}),
             **rank,
             **test,
-        })
+        }
+        #: The WarpUnit's part of a coefficient set: ``coeffs`` without the edge reference's
+        #: fields (``coeffs`` itself without the edge reference). ``coeffs`` places those
+        #: last, so this is its low ``Shape.cast(warp_coeffs).width`` bits.
+        self.warp_coeffs = data.StructLayout(warp_coeffs)
+        #: One window's coefficient set as the host sends it (the board link's set): the
+        #: WarpUnit's part, then the edge reference's fields.
+        self.coeffs = (data.StructLayout({**warp_coeffs, **edge}) if edge
+                       else self.warp_coeffs)
         self.window_info = data.StructLayout({
             "window": unsigned(self.status_bits),
             "events_in": unsigned(self.status_bits),
@@ -243,6 +266,11 @@ class Layouts:
             "bank": unsigned(1),
             "empty": unsigned(1),
         })
+        #: The window record as the Scanner reads it (``i_info``) and passes it on
+        #: (``o_info``): with the edge reference ``window_info`` and, after it, the window's
+        #: ``edge`` fields from the pipeline's edge FIFO; elsewhere ``window_info`` itself.
+        self.scan_info = (data.StructLayout({**{n: f.shape for n, f in self.window_info},
+                                             **edge}) if edge else self.window_info)
         #: The window record as the MaskOutput reads it (from the Scanner, through the status
         #: FIFO): without the per-window time test's fields, which the Scanner has used. (On a
         #: configuration without that test, ``window_info`` itself.)

@@ -58,6 +58,10 @@ class MeanUnit(wiring.Component):
     Members: ``i_stream`` / ``o_stream`` (``Layouts.window_info``).
     """
 
+    #: The most windows whose record it has taken and not yet passed on: one (it takes a
+    #: record only when idle, after its output was taken).
+    WINDOWS_HELD = 1
+
     def __init__(self, config: PipelineConfig, t_bits: int = 32):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"MeanUnit config must be a PipelineConfig, "

@@ -53,14 +53,17 @@ def simulate_pipeline(config: PipelineConfig, events: np.ndarray, coeffs, *,
                       overflow: str = "stall", input_fifo_depth: int = 16,
                       score: str | None = None, count_min: int | None = None,
                       max_cycles: int | None = None, name: str = "pipeline",
-                      poison_collisions: bool = True, mult_primitive: str = "fabric") -> SimResult:
+                      poison_collisions: bool = True, mult_primitive: str = "fabric",
+                      edge_fifo_depth: int | None = None, monitors=()) -> SimResult:
     """Simulate :class:`EventPipeline` on ``events`` (sorted EVENT_DTYPE) followed by a tick
     at the end of the last event's window, which closes it.
 
     ``coeffs``: a WindowCoeffs for every window or a callable ``(k, t_start_us)``, as for
     ``GoldenPipeline.run``. ``score`` / ``count_min`` default to the configuration's. The banks
     poison colliding reads (``poison_collisions``), so a pass also proves they are unused.
-    Returns when the last window's ``MASK_PIXELS`` word has left.
+    ``monitors``: async callables ``f(ctx, dut)`` run in the background (probes of the
+    elaborated design, e.g. ``EventPipeline.edge_probe``). Returns when the last window's
+    ``MASK_PIXELS`` word has left.
     """
     t0 = int(events["t"][0]) if t_origin_us is None else int(t_origin_us)
     # Windows from t0 to the last event's, each as long as its coefficients say.
@@ -73,7 +76,7 @@ def simulate_pipeline(config: PipelineConfig, events: np.ndarray, coeffs, *,
     words_in = event_words(config, events) + [tick_word(config, t_end)]
     dut = EventPipeline(config, overflow=overflow, input_fifo_depth=input_fifo_depth,
                         lanes=lanes, poison_collisions=poison_collisions,
-                        mult_primitive=mult_primitive)
+                        mult_primitive=mult_primitive, edge_fifo_depth=edge_fifo_depth)
     in_cycles: list[int] = []
     got = {}
     done = [0]
@@ -112,8 +115,15 @@ def simulate_pipeline(config: PipelineConfig, events: np.ndarray, coeffs, *,
 
     if max_cycles is None:
         max_cycles = 20 * (len(words_in) + n_win * (config.pixels + 64)) + 5000
+
+    def monitor(f):
+        async def run(ctx):
+            await f(ctx, dut)
+        return run
+
+    background = [monitor(f) for f in monitors]
     cycles = run_simulation(dut, [producer, coeff_producer, consumer], max_cycles=max_cycles,
-                            name=name)
+                            name=name, background=background)
     tr = got["t"]
     raw = [p.as_bits() if hasattr(p, "as_bits") else int(p) for p in tr.payloads]
     return SimResult(decode_mask_words(config, raw), in_cycles, tr.cycles,

@@ -35,6 +35,13 @@ Per-window lengths (``config.variable_windows``): each coefficient set carries i
 length and tau multiplier (``Layouts.coeffs.len``), forked to the WindowClock; window k+1's
 set must be loaded for window k to close on anything but the host's closing tick at its end.
 
+The edge reference (``config.edge_ref``): its nine fields of each set (``Layouts.edge``, 209
+bits) do not travel in the records. The set (after a register stage, ``coeff_reg``) is forked
+into the WarpUnit's part (``Layouts.warp_coeffs``) and the edge FIFO (``edge_fifo``: one entry a
+window, in window order), and at the Scanner the MeanUnit's record and the FIFO's head are
+joined into the Scanner's record (``Layouts.scan_info``), both taken together. The FIFO never
+holds up a set the WarpUnit could take (:attr:`EventPipeline.EDGE_FIFO_DEPTH`).
+
 Elaboration-time: the frame, binning, widths (the whole :class:`PipelineConfig`), the warp
 order and formats, the morphology sequence, the bank block structure (``lanes``), the input
 mode and FIFO depth. Run-time: the per-window coefficients and threshold, the score mode and
@@ -71,6 +78,15 @@ __all__ = ["OVERFLOW_MODES", "EventPipeline"]
 OVERFLOW_MODES = ("stall", "drop")
 
 
+def _all(values):
+    """The AND of one or more 1-bit ``values``, in their order."""
+    values = list(values)
+    out = values[0]
+    for v in values[1:]:
+        out = out & v
+    return out
+
+
 class EventPipeline(wiring.Component):
     """The top level (see the module docstring).
 
@@ -81,13 +97,34 @@ class EventPipeline(wiring.Component):
     ones, proving the design never uses it; see :mod:`.bank`); ``bank_primitive``
     (``"memory"``, or ``"dp16kd"`` for an ECP5 board top: see :class:`.bank.Bank`);
     ``mult_primitive`` (``"fabric"``, or ``"mult18x18d"`` for an ECP5 board top: see
-    :data:`.warp_unit.MULT_PRIMITIVES`).
+    :data:`.warp_unit.MULT_PRIMITIVES`); ``edge_fifo_depth`` (>= 2, default
+    :attr:`EDGE_FIFO_DEPTH`; with the edge reference only; below :attr:`edge_bound` the
+    coefficient input can wait for the edge FIFO, which only tests want).
     """
+
+    #: Entries of the edge FIFO (``config.edge_ref``) by default. A window's entry is written
+    #: when the WarpUnit takes its set and read when the Scanner takes its record; in between
+    #: the window is held by exactly one of: the WarpUnit (``WarpUnit.WINDOWS_HELD``: its two
+    #: coefficient buffers, one of them the window whose CLOSE is in its pipeline, and its
+    #: 4-entry close FIFO: 6), the Accumulator (the CLOSE it drains or holds for the
+    #: hand-off, and the ``o_info`` register: 2) or the MeanUnit (1). Every hand-off between
+    #: them moves a window on the clock it transfers, so the FIFO holds at most 6 + 2 + 1 = 9
+    #: entries (:attr:`edge_bound`), and at most 8 while the WarpUnit's coefficient side is
+    #: ready (a buffer free): with 9 entries or more it is never full when the WarpUnit could
+    #: take a set, so it never stalls the coefficient input where the WarpUnit would not (on
+    #: the board the sets share the host link with the events, and a set held up there would
+    #: hold up the events that close windows). 16: the LUT RAM's blocks are 16 words deep, so
+    #: the 7 entries of margin cost no LUT RAM (a 15-entry ring and the output register,
+    #: :class:`StreamFIFO` ``storage="lutram"``). tests/test_hdl_pipeline.py
+    #: ``test_edge_fifo_never_holds_up_the_coefficients`` reaches the 9 and checks the FIFO
+    #: is never full while the WarpUnit is ready (and ``test_edge_fifo_bound_is_tight`` that
+    #: with 8 entries it is).
+    EDGE_FIFO_DEPTH = 16
 
     def __init__(self, config: PipelineConfig, *, overflow: str = "stall",
                  input_fifo_depth: int = 16, lanes=None, t_bits: int = 32,
                  poison_collisions: bool = False, bank_primitive: str = "memory",
-                 mult_primitive: str = "fabric"):
+                 mult_primitive: str = "fabric", edge_fifo_depth: int | None = None):
         if not isinstance(config, PipelineConfig):
             raise reject(self, TypeError(f"EventPipeline config must be a PipelineConfig, "
                                          f"not {config!r}"))
@@ -101,6 +138,11 @@ class EventPipeline(wiring.Component):
         self._poison = bool(poison_collisions)
         self._primitive = bank_primitive
         self._mult = mult_primitive
+        self._edge_depth = check_int(self, "edge_fifo_depth", self.EDGE_FIFO_DEPTH
+                                     if edge_fifo_depth is None else edge_fifo_depth, 2)
+        #: Filled by :meth:`elaborate` with the edge reference, for tests: the edge FIFO's
+        #: ``level`` and the WarpUnit's ``i_coeff.ready`` (``"level"``, ``"warp_ready"``).
+        self.edge_probe: dict | None = None
         self._t_bits = check_int(self, "t_bits", t_bits, 2, 64)
         self._lay = lay = layouts(config, t_bits)
         super().__init__({
@@ -124,17 +166,23 @@ class EventPipeline(wiring.Component):
     def overflow(self) -> str:
         return self._overflow
 
+    @property
+    def edge_bound(self) -> int:
+        """The most entries the edge FIFO holds (:attr:`EDGE_FIFO_DEPTH`): the windows whose
+        set was taken and whose record the Scanner has not taken."""
+        return WarpUnit.WINDOWS_HELD + Accumulator.WINDOWS_HELD + MeanUnit.WINDOWS_HELD
+
     def _status(self, info):
-        """The status FIFO's record of a window record ``info``: the fields the MaskOutput
+        """The status FIFO's record of a Scanner record ``info``: the fields the MaskOutput
         reads (``Layouts.status_info``; the whole record without the per-window time test)."""
         lay = self._lay
-        if lay.status_info == lay.window_info:
+        if lay.status_info == lay.scan_info:
             return info
         return Cat(*(info[n] for n, _ in lay.status_info))
 
     def elaborate(self, platform):
         m = Module()
-        cfg, tb = self._config, self._t_bits
+        cfg, tb, lay = self._config, self._t_bits, self._lay
         m.submodules.in_fifo = in_fifo = StreamFIFO(self._lay.event_in, self._fifo_depth)
         m.submodules.clock = clock = WindowClock(cfg, tb, mult_primitive=self._mult)
         m.submodules.warp = warp = WarpUnit(cfg, tb, mult_primitive=self._mult)
@@ -177,42 +225,60 @@ class EventPipeline(wiring.Component):
             # WarpUnit, sees a registered ready (without it the fork's ready ran from the
             # length FIFO through that FIFO's read side into the WarpUnit's buffer flags:
             # 97.3 MHz, docs/board.md "Session 18").
-            m.submodules.coeff_reg = coeff_reg = StreamFIFO(self._lay.coeffs, 2)
+            m.submodules.coeff_reg = coeff_reg = StreamFIFO(lay.coeffs, 2)
             wiring.connect(m, wiring.flipped(self.i_coeff), coeff_reg.i_stream)
             coeff_in = coeff_reg.o_stream
+        # The fork of each set: the WarpUnit's part (``Layouts.warp_coeffs``, the set's low
+        # bits), with per-window lengths the ``len`` into a two-entry FIFO of the WindowClock
+        # (which needs window k+1's length at window k's close), with the edge reference its
+        # fields into the edge FIFO; a set is taken when every one of them has room. (Three
+        # entries of the length FIFO would place the board build differently: 97.5 MHz against
+        # 101.6, docs/board.md "Session 11".)
+        ic = coeff_in
+        forks = [(warp.i_coeff, ic.payload)]
         if cfg.variable_windows:
-            # Per-window lengths: each coefficient set is forked, its ``len`` into a two-entry
-            # FIFO of the WindowClock (which needs window k+1's length at window k's close),
-            # the whole set into the WarpUnit's buffers; a set is taken when both have room.
-            # (Three entries would place the board build differently: 97.5 MHz against 101.6,
-            # docs/board.md "Session 11".)
-            m.submodules.len_fifo = len_fifo = StreamFIFO(self._lay.window_len, 2)
-            ic, lf = coeff_in, len_fifo.i_stream
-            m.d.comb += [
-                warp.i_coeff.payload.eq(ic.payload),
-                lf.payload.eq(ic.payload.len),
-                warp.i_coeff.valid.eq(ic.valid & lf.ready),
-                lf.valid.eq(ic.valid & warp.i_coeff.ready),
-                ic.ready.eq(lf.ready & warp.i_coeff.ready),
-            ]
-            wiring.connect(m, len_fifo.o_stream, clock.i_len)
-        elif cfg.edge_ref:
-            wiring.connect(m, coeff_in, warp.i_coeff)
-        else:
-            wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
-        wiring.connect(m, warp.o_stream, acc.i_stream)
+            m.submodules.len_fifo = len_fifo = StreamFIFO(lay.window_len, 2)
+            forks.append((len_fifo.i_stream, ic.payload.len))
         if cfg.edge_ref:
-            # The edge reference's records are wider (794 bits on davis240) and so spread
-            # further across the die: a register stage between the Accumulator and the
-            # MeanUnit gives the Accumulator's hand-off a registered ready (without it the
-            # davis240 build's critical path ran from the MeanUnit's state through the
-            # hand-off into the Accumulator's restart: 98.0 MHz, docs/board.md "Session 18").
-            m.submodules.info_reg = info_reg = StreamFIFO(self._lay.window_info, 2)
-            wiring.connect(m, acc.o_info, info_reg.i_stream)
-            wiring.connect(m, info_reg.o_stream, mean.i_stream)
+            # Beside the records: one entry a window, in window order, joined with the record
+            # at the Scanner below (EDGE_FIFO_DEPTH: it never holds up a set). The WarpUnit's
+            # part of the set is its low bits, the edge fields its high ones.
+            assert all(lay.coeffs[n].offset == f.offset for n, f in lay.warp_coeffs)
+            m.submodules.edge_fifo = edge_fifo = StreamFIFO(lay.edge, self._edge_depth,
+                                                            storage="lutram")
+            forks.append((edge_fifo.i_stream, Cat(*(ic.payload[n] for n in lay.edge.members))))
+            self.edge_probe = {"level": edge_fifo.level, "warp_ready": warp.i_coeff.ready}
+        if len(forks) == 1:
+            wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
         else:
-            wiring.connect(m, acc.o_info, mean.i_stream)
-        wiring.connect(m, mean.o_stream, scanner.i_info)
+            # (statements in this order, the ready's terms last fork first: the netlist of a
+            # configuration without the edge reference is the one before the edge FIFO)
+            m.d.comb += [f.payload.eq(v) for f, v in forks]
+            m.d.comb += [f.valid.eq(ic.valid & _all(g.ready for g, _ in forks if g is not f))
+                         for f, _ in forks]
+            m.d.comb += ic.ready.eq(_all(f.ready for f, _ in reversed(forks)))
+        if cfg.variable_windows:
+            wiring.connect(m, len_fifo.o_stream, clock.i_len)
+        wiring.connect(m, warp.o_stream, acc.i_stream)
+        # No register stage here with the edge reference either: its edge fields travel in
+        # the edge FIFO, so the record the Accumulator hands off is the default's (with the
+        # MeanUnit's edge_thr, constant there), and the default's builds meet 100 MHz with
+        # this hand-off direct (the stage of session 18 was for the 794-bit record).
+        wiring.connect(m, acc.o_info, mean.i_stream)
+        if cfg.edge_ref:
+            # The join: the Scanner takes the MeanUnit's record and the edge FIFO's head
+            # together. (The head is always there first: a window's entry is written when
+            # its set is taken, before its CLOSE can enter the WarpUnit.)
+            mo, eo, si = mean.o_stream, edge_fifo.o_stream, scanner.i_info
+            m.d.comb += [
+                *[si.payload[n].eq(mo.payload[n]) for n in lay.window_info.members],
+                *[si.payload[n].eq(eo.payload[n]) for n in lay.edge.members],
+                si.valid.eq(mo.valid & eo.valid),
+                mo.ready.eq(si.ready & eo.valid),
+                eo.ready.eq(si.ready & mo.valid),
+            ]
+        else:
+            wiring.connect(m, mean.o_stream, scanner.i_info)
         wiring.connect(m, scanner.scan, acc.scan)
         if cfg.per_window_rank:
             # Each scanned window's erosion rank to the morphology chain, in frame order: a

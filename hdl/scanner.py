@@ -86,9 +86,10 @@ def _member(view, name: str):
 class Scanner(wiring.Component):
     """Raster scan, clear and per-pixel test (see the module docstring).
 
-    Members: ``i_info`` (records with ``k_fx``), ``o_info`` (the same records, passed on at scan
-    start), ``scan`` (``Out(ScanPort)``), ``o_stream`` (``stream.Signature(1)``: the score bits,
-    ``pixels`` per non-empty window, raster order), ``score`` (``In(ScoreMode)``),
+    Members: ``i_info`` (``Layouts.scan_info``: records with ``k_fx``, with the edge reference
+    also the window's ``edge`` fields), ``o_info`` (the same records, passed on at scan
+    start), ``scan`` (``Out(ScanPort)``), ``o_stream`` (``stream.Signature(1)``: the score
+    bits, ``pixels`` per non-empty window, raster order), ``score`` (``In(ScoreMode)``),
     ``count_min`` (``In(C bits)``), ``scanning`` (status).
     """
 
@@ -106,8 +107,8 @@ class Scanner(wiring.Component):
         self._lay = layouts(config, t_bits)
         lay = self._lay
         super().__init__({
-            "i_info": In(stream.Signature(lay.window_info)),
-            "o_info": Out(stream.Signature(lay.window_info)),
+            "i_info": In(stream.Signature(lay.scan_info)),
+            "o_info": Out(stream.Signature(lay.scan_info)),
             "scan": Out(ScanPort(lay.addr_bits, lay.cell)),
             "o_stream": Out(stream.Signature(1)),
             "score": In(ScoreMode),

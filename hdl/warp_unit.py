@@ -38,15 +38,22 @@ Structure and timing:
   register (at most one ``CLOSE`` is in the pipeline, see below) and leave through a side FIFO
   together with the window's out-of-frame count (events the warp dropped plus the
   WindowClock's ``invalid``) and ``thr_fx`` (and, where the configuration has them, the
-  window's ``erode_rank`` and time test fields from its coefficient set).
+  window's ``erode_rank`` and time test fields from its coefficient set: ``record_test_names``;
+  the edge reference's fields do not come here, see :class:`~.pipeline.EventPipeline`).
 
-Coefficients (``i_coeff``, one :data:`Layouts.coeffs` set per window, in window order): two
-buffers. The host fills the free buffer while the other serves the running window; an item of
+Coefficients (``i_coeff``, one :data:`Layouts.warp_coeffs` set per window, in window order):
+two buffers. The host fills the free buffer while the other serves the running window; an item of
 window k enters only once window k's set is loaded (else ``i_stream`` waits: explicit stall,
 visible as ``coeff_wait``). A window's ``CLOSE`` switches new items to the other buffer, and
 the old buffer is released when that ``CLOSE`` leaves the pipeline (every event of the window
 is ahead of it); the next ``CLOSE`` cannot enter before, since it needs the released buffer for
 the window after. Each window, empty ones included, consumes exactly one set.
+
+Windows held (:attr:`WarpUnit.WINDOWS_HELD`): a window's set is taken into a buffer and its
+CLOSE record leaves ``o_stream`` later; in between the window is in a buffer (while its CLOSE
+is in the pipeline too) or, after the CLOSE left the pipeline, in the close FIFO
+(:attr:`WarpUnit.CLOSE_FIFO_DEPTH` entries). So at most ``2 + CLOSE_FIFO_DEPTH`` windows are
+held, and at most ``1 + CLOSE_FIFO_DEPTH`` while ``i_coeff`` is ready (a buffer is free).
 """
 
 from __future__ import annotations
@@ -170,10 +177,18 @@ class WarpUnit(wiring.Component):
 
     Parameters: ``config`` (:class:`PipelineConfig`), ``t_bits`` (only to share the layouts),
     ``mult_primitive`` (:data:`MULT_PRIMITIVES`; same results and latency either way).
-    Members: ``i_stream`` (``Layouts.clock_item``), ``i_coeff`` (``Layouts.coeffs``),
+    Members: ``i_stream`` (``Layouts.clock_item``), ``i_coeff`` (``Layouts.warp_coeffs``),
     ``o_stream`` (``Layouts.warp_item``), ``coeff_wait`` (an item waits for its window's
     coefficients this clock).
     """
+
+    #: Entries of the FIFO that holds the CLOSE records that left the pipeline until they leave
+    #: ``o_stream`` (a CLOSE enters only while it has room and no other CLOSE is in flight).
+    CLOSE_FIFO_DEPTH = 4
+    #: The most windows whose coefficient set it has taken and whose CLOSE record has not left
+    #: ``o_stream``: the two buffers and the close FIFO ("Windows held" in the module
+    #: docstring).
+    WINDOWS_HELD = 2 + CLOSE_FIFO_DEPTH
 
     def __init__(self, config: PipelineConfig, t_bits: int = 32, mult_primitive: str = "fabric"):
         if not isinstance(config, PipelineConfig):
@@ -190,7 +205,7 @@ class WarpUnit(wiring.Component):
         lay = self._lay
         super().__init__({
             "i_stream": In(stream.Signature(lay.clock_item)),
-            "i_coeff": In(stream.Signature(lay.coeffs)),
+            "i_coeff": In(stream.Signature(lay.warp_coeffs)),
             "o_stream": Out(stream.Signature(lay.warp_item)),
             "coeff_wait": Out(1),
         })
@@ -224,7 +239,8 @@ class WarpUnit(wiring.Component):
             return signed(table[name][0] + extra)
 
         # ---- coefficient double buffer ----------------------------------------------------
-        bufs = [Signal(lay.coeffs, name=f"coeff_buf{n}", reset_less=True) for n in range(2)]
+        bufs = [Signal(lay.warp_coeffs, name=f"coeff_buf{n}", reset_less=True)
+                for n in range(2)]
         loaded = Signal(2)
         fill = Signal()
         cur = Signal()
@@ -342,7 +358,7 @@ class WarpUnit(wiring.Component):
         reserved = Signal(range(depth + 1))
         hold_valid = Signal()
         hold = Signal(lay.warp_item)
-        side_depth = 4
+        side_depth = self.CLOSE_FIFO_DEPTH
         m.submodules.out_fifo = out_fifo = StreamFIFO(data.StructLayout({
             "kind": ItemKind, "addr": unsigned(lay.addr_bits), "tau": unsigned(lay.tau_bits),
         }), depth, storage="lutram")
@@ -375,7 +391,7 @@ class WarpUnit(wiring.Component):
                 m.d.sync += hold.data.close.erode_rank.eq(
                     Mux(cur, bufs[1].erode_rank, bufs[0].erode_rank))
             m.d.sync += [hold.data.close[n].eq(Mux(cur, bufs[1][n], bufs[0][n]))
-                         for n in cfg.test_names]
+                         for n in lay.record_test_names]
 
         s0 = {
             "valid": Signal(name="in_valid"), "close": Signal(name="in_close"),

@@ -19,6 +19,7 @@ from evcollide.hdl.measure import simulate_pipeline, synthetic_events
 from evcollide.hdl.pipeline import EventPipeline
 from evcollide.hdl.testbench import Pacing, run_simulation, stream_collect, stream_send
 from evcollide.host.coeffs import quantise_coeffs, threshold_fx
+from evcollide.sim.stimulus import CoeffPlan
 
 
 def coeff_source(cfg, seed, rate=20.0, thr=0.2, extreme=()):
@@ -372,3 +373,72 @@ def test_per_window_time_tests_on_board_multipliers(monkeypatch):
     res = simulate_pipeline(cfg, ev, coeffs, src=Pacing(0.2, 4, 1), name="pipeline_tests_dsp",
                             mult_primitive="mult18x18d")
     compare(res, expected_windows(cfg, ev, coeffs), "per-window time tests, mult18x18d")
+
+
+#: The edge reference on a small frame: per-window lengths (800 to 2000 us), ranks and time
+#: tests, as the cocotb case ``top_16x12_edge``.
+EDGE_CFG = PipelineConfig(width=16, height=12, window_us=2000, window_min_us=800,
+                          morphology="open", erode_rank=8, per_window_rank=True, support=1,
+                          per_window_test=True, floor_z=1.0, edge_ref=True)
+
+
+def edge_fifo_run(depth=None, seed=0):
+    """The edge configuration on clusters of events with long gaps between them (each gap
+    closes a run of empty windows back to back), the coefficient sets offered as fast as they
+    are taken and the output stalled for up to 1500 clocks at a time (``depth``: the edge
+    FIFO's, default the pipeline's). Returns the result, the expected windows and ``seen``:
+    the edge FIFO's highest level (``max``), the clocks on which it was full while the
+    WarpUnit's coefficient side was ready (``full_ready``) and the pipeline (``dut``)."""
+    cfg = EDGE_CFG
+    rng = np.random.default_rng(seed)
+    # per cluster 40 events anywhere and 80 late ones in a 5 x 4 blob (mask pixels)
+    t, x, y = [], [], []
+    for t0 in (1000, 21_000, 22_000, 46_000):
+        t += [t0 + rng.integers(0, 300, 40), t0 + rng.integers(500, 700, 80)]
+        x += [rng.integers(0, 16, 40), rng.integers(5, 10, 80)]
+        y += [rng.integers(0, 12, 40), rng.integers(4, 8, 80)]
+    t, x, y = (np.concatenate(v) for v in (t, x, y))
+    order = np.argsort(t, kind="stable")
+    ev = make_events(t[order], x[order], y[order], rng.integers(0, 2, t.size))
+    plan = CoeffPlan(cfg, 5)
+    full = EventPipeline.EDGE_FIFO_DEPTH if depth is None else depth
+    seen = {"max": 0, "full_ready": 0, "dut": None}
+
+    async def probe(ctx, dut):
+        # every clock: the FIFO's level and whether the WarpUnit's coefficient side is ready
+        seen["dut"] = dut
+        pr = dut.edge_probe
+        while True:
+            _, _, level, ready = await ctx.tick().sample(pr["level"], pr["warp_ready"])
+            seen["max"] = max(seen["max"], level)
+            seen["full_ready"] += int(level == full and ready)
+
+    res = simulate_pipeline(cfg, ev, plan, snk=Pacing(0.02, 1500, seed + 1),
+                            edge_fifo_depth=depth, monitors=[probe],
+                            name=f"pipeline_edge_fifo_{full}")
+    return res, expected_windows(cfg, ev, plan), seen
+
+
+def test_edge_fifo_never_holds_up_the_coefficients():
+    # The edge FIFO (the edge reference's fields beside the records) reaches its bound, the
+    # windows held by the WarpUnit, the Accumulator and the MeanUnit (9), and is never full
+    # while the WarpUnit could take a set; every window equals the golden model's.
+    res, exp, seen = edge_fifo_run()
+    dut = seen["dut"]
+    compare(res, exp, "edge FIFO")
+    assert len(exp) > 30 and sum(len(e.pixels) for e in exp) > 0
+    assert EventPipeline.EDGE_FIFO_DEPTH > dut.edge_bound == 9
+    assert seen["max"] == dut.edge_bound, seen
+    assert seen["full_ready"] == 0, seen
+
+
+@pytest.mark.parametrize("depth", [8, 9])
+def test_edge_fifo_bound_is_tight(depth):
+    # The same run with the FIFO at the bound (9: full only while the WarpUnit's buffers are
+    # both loaded) and one entry below it, where the check above fails (the FIFO is full
+    # while the WarpUnit could take a set: it would hold up the coefficient input). The
+    # windows equal the golden model's either way.
+    res, exp, seen = edge_fifo_run(depth)
+    compare(res, exp, f"edge FIFO of {depth}")
+    assert seen["max"] == depth
+    assert (seen["full_ready"] > 0) == (depth < seen["dut"].edge_bound), seen

@@ -40,9 +40,9 @@ def run_scanner(windows, mode, count_min, snk=None, cfg=CFG, extra=None,
     mem = [None, None]
     recs = []
     for n, (k_fx, count, tsum, empty) in enumerate(windows):
-        recs.append(lay.window_info.const({"window": n, "k_fx": k_fx, "bank": n % 2,
-                                           "empty": int(empty), "n": int(count.sum()),
-                                           **(extra[n] if extra else {})}))
+        recs.append(lay.scan_info.const({"window": n, "k_fx": k_fx, "bank": n % 2,
+                                         "empty": int(empty), "n": int(count.sum()),
+                                         **(extra[n] if extra else {})}))
 
     async def producer(ctx):
         await stream_send(ctx, dut.i_info, recs, src)
@@ -285,7 +285,7 @@ def test_per_window_time_test_tiny_frames_back_to_back(shape):
 def first_bit_latency(cfg) -> int:
     """Clocks from a one-record window's transfer to its first bit."""
     dut = Scanner(cfg)
-    rec = layouts(cfg).window_info.const({"k_fx": 5, "n": 1})
+    rec = layouts(cfg).scan_info.const({"k_fx": 5, "n": 1})
     cyc, got = [], {}
 
     async def producer(ctx):

@@ -76,8 +76,8 @@ def run_warp(cfg, wins, src=None, snk=None, csrc=None, mult_primitive="fabric", 
         items.append(lay.clock_item.const({"kind": ItemKind.CLOSE, "data": {"close": {
             "window": k, "events_in": len(x) + invalid, "invalid": invalid,
             "overflow": overflow}}}))
-        coeffs.append(lay.coeffs.const({**{n: getattr(c, n) for n in COEFF_NAMES},
-                                        "thr_fx": c.thr_fx}))
+        coeffs.append(lay.warp_coeffs.const({**{n: getattr(c, n) for n in COEFF_NAMES},
+                                             "thr_fx": c.thr_fx}))
 
     async def producer(ctx):
         await stream_send(ctx, dut.i_stream, items, src)
