@@ -57,8 +57,10 @@ EDGE_D_FRAC = 8
 #: Extra fraction bits of ``d0`` and ``dd`` (the displacement changes by a small fraction of
 #: a pixel a row).
 EDGE_D_SHIFT = 10
-#: The deficit ``1 - u`` is used in steps of ``1 / EDGE_LEVELS``.
-EDGE_LEVELS = 16
+#: The deficit ``1 - u`` is used in steps of ``1 / EDGE_LEVELS`` (a power of two; 64 since
+#: session 19: with 16 or 32 the golden model's detections equal the float reference's in
+#: 94.9 % of the 10 rad/s windows, with 64 in 96.8 %, docs/fixed-point.md).
+EDGE_LEVELS = 64
 #: Warp integration orders: 1 Euler, 2 midpoint (RK2), 3 Kutta's third order (RK3), 4 the
 #: classic fourth order (RK4).
 WARP_ORDERS = (1, 2, 3, 4)

@@ -756,9 +756,10 @@ class Scanner:
         EDGE_D_FRAC`` (twice the distance of the pixel's centre in the same units). A border
         with ``D > 0`` and ``N < 2 D`` is left after ``u = N / (2 D)`` of the window: the pixel
         is testable where ``N >= D`` (``u >= 1/2``) and its level is the deficit ``1 - u`` in
-        sixteenths, rounded to the nearest: ``16 - floor((16 N + D) / (2 D))`` (0..8; in the
-        RTL the compares of ``16 N`` with the odd multiples ``17 D .. 31 D``). Over the borders: testable where every border is, and the
-        largest level (the earliest exit). Elsewhere level 0 (in view all window)."""
+        steps of ``1 / L`` (``L = EDGE_LEVELS``), rounded to the nearest: ``L - floor((L N +
+        D) / (2 D))`` (0 .. L/2; in the RTL a restoring division). Over the borders: testable
+        where every border is, and the largest level (the earliest exit). Elsewhere level 0
+        (in view all window)."""
         height, width = shape
         b = self.config.binning
         col = np.asarray(col, dtype=np.int64)
@@ -779,9 +780,9 @@ class Scanner:
 
     def _edge_ok(self, test: "TimeTest", col, row, c, tsh, sel, shape) -> np.ndarray:
         """The time test of pixels outside the clip with the edge reference: with the
-        pixel's ``level`` L (:meth:`edge_level`), ``K'_hi = clamp(hi - ((L * d_hi) >> 4))``
-        and ``K'_lo = clamp(lo - ((L * d_lo) >> 4))`` of its count class (``>> 4``: levels of
-        1/16); it passes where testable and ``(tsum << F) > c * K'_hi`` or, two-sided, ``<
+        pixel's ``level`` L (:meth:`edge_level`), ``K'_hi = clamp(hi - ((L * d_hi) >> s))``
+        and ``K'_lo = clamp(lo - ((L * d_lo) >> s))`` of its count class (``2**s`` =
+        ``EDGE_LEVELS``: levels of ``1 / EDGE_LEVELS``); it passes where testable and ``(tsum << F) > c * K'_hi`` or, two-sided, ``<
         c * K'_lo``."""
         e = test.edge
         level, testable = self.edge_level(e, col, row, shape)

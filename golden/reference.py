@@ -354,7 +354,7 @@ def edge_view(depths: dict, shape: tuple[int, int], binning: int, pixels) -> np.
     grid units and ``D`` the line's value at its place along it, ``u = (b d + 1/2) / D``
     where ``D > 0`` and that is below 1; the smallest over the borders, 1 where it leaves by
     none. This is the hardware's form in float (the golden model rounds ``D`` to
-    ``EDGE_D_FRAC`` bits and ``1 - u`` to sixteenths)."""
+    ``EDGE_D_FRAC`` bits and ``1 - u`` to steps of ``1 / EDGE_LEVELS``)."""
     gh, gw = shape
     b = int(binning)
     idx = np.asarray(pixels, dtype=np.int64)

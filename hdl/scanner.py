@@ -32,6 +32,19 @@ every clock once no read of its previous window is left in the line before the a
 BANK_LATENCY`` every start finds the line drained (the window in between issues that many
 reads); a smaller frame's start waits for it.
 
+The edge reference (``config.edge_ref``; the golden ``Scanner.edge_level`` and ``_edge_ok``):
+the record brings each border's depth line (``d0``, ``dd``), which four accumulators step
+beside the column and row counters, and the thresholds ``thr_c`` of the counts. Per read,
+beside the read line, each border's ``D`` and ``N``, then its quotient
+``floor((L (N - D) + D) / (2 D))`` (``L = EDGE_LEVELS``) by a restoring division two bits a
+clock, then the largest level over the borders and the testable bit: six registered steps
+(:meth:`Scanner._edge_level_stages`), two more than the bank's read, so with the edge
+reference the read line is six long and the arriving cell waits two clocks for its level. At
+the arriving cell: ``thr_c`` of its count, then ``mean +- thr_c`` beside the product ``L
+thr_c`` (a second registered product), then ``K'`` and its clamp, then ``count * K'`` of both
+sides: four clocks more than the clip-only test, and a 16-deep bit FIFO, so the Scanner still
+issues one read a clock.
+
 ``score`` and ``count_min`` are sampled when a window's scan starts, so changing them between
 windows is safe; the PipelineConfig values are the intended ones (the golden model uses them).
 
@@ -60,7 +73,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT, PipelineConfig
+from evcollide.golden.config import EDGE_D_FRAC, EDGE_D_SHIFT, EDGE_LEVELS, PipelineConfig
 from evcollide.golden.params import FLOOR_COUNTS
 
 from .accumulator import ScanPort
@@ -130,6 +143,9 @@ class Scanner(wiring.Component):
 
         test = cfg.per_window_test
         edge = cfg.edge_ref
+        # The read line: a read's tag travels with it for the bank's latency; with the edge
+        # reference for as long as its level takes, if longer (the cell then waits for it).
+        line_len = max(BANK_LATENCY, self._edge_level_stages()) if edge else BANK_LATENCY
         if test:
             # The window's values in two slots, one per window parity: the free slot loads the
             # record on offer, each read carries its window's tag, and the arriving read takes
@@ -230,7 +246,7 @@ class Scanner(wiring.Component):
             # below). A frame smaller than the read line could start a window before that; its
             # start waits. (From BANK_LATENCY pixels on, the window in between outlasts it.)
             drained = Signal()
-            if P < BANK_LATENCY:
+            if P < line_len:
                 free = free & drained
         m.d.comb += [
             oi.valid.eq(free & ii.valid),
@@ -273,7 +289,7 @@ class Scanner(wiring.Component):
                                      "cmin": unsigned(lay.count_bits)})
         else:
             tag = data.StructLayout({"valid": 1, "wtag": 1, "inside": 1})
-        line = [Signal(tag, name=f"rd{n}") for n in range(BANK_LATENCY)]
+        line = [Signal(tag, name=f"rd{n}") for n in range(line_len)]
         if not test:
             m.d.sync += [line[0].valid.eq(issue), line[0].k_fx.eq(k_fx), line[0].mode.eq(mode),
                          line[0].cmin.eq(cmin)]
@@ -305,14 +321,23 @@ class Scanner(wiring.Component):
         arrive = line[-1]
         if edge:
             # The strip pixel's level and testability, computed from the read's place while
-            # its cell is read: four registered steps beside the read line, so they arrive
-            # with the cell (see "The edge reference" in the module docstring).
+            # its cell is read: registered steps beside the read line, which is as long as
+            # they are, so they arrive with the cell (the module docstring, "The edge
+            # reference").
             e_level, e_testable = self._edge_level(m, col, row, acc)
+            for n in range(line_len - self._edge_level_stages()):   # (a longer bank line)
+                lv, ts = Signal(len(e_level), reset_less=True), Signal(reset_less=True)
+                m.d.sync += [lv.eq(e_level), ts.eq(e_testable)]
+                e_level, e_testable = lv, ts
         if test:
             # the arriving read's window values (its slot holds them until the window two on
             # starts, which is after this read has arrived)
             arrive_win = win(Mux(arrive.wtag, slots[1].as_value(), slots[0].as_value()))
         cell = self.scan.data
+        for n in range(line_len - BANK_LATENCY):       # the cell waits for its edge level
+            c_ = Signal.like(cell, name=f"cell_d{n}", reset_less=True)
+            m.d.sync += c_.eq(cell)
+            cell = c_
         if edge:
             d_valid, d_t_ok, d_c_ok, d_mode = self._edge_arrival(
                 m, arrive, arrive_win, cell, e_level, e_testable)
@@ -417,26 +442,42 @@ class Scanner(wiring.Component):
                          d_c_ok.eq(p_count >= p_cmin), d_mode.eq(p_mode)]
         return d_valid, d_t_ok, d_c_ok, d_mode
 
+    #: The edge level's radix: each registered step of its division finds this many bits of
+    #: the quotient (two: three steps for the 64 levels' six bits).
+    EDGE_DIGIT_BITS = 2
+
+    def _edge_level_stages(self) -> int:
+        """Clocks from a read's issue to its edge level: ``D`` and ``N``, the remainder, the
+        division's steps, the maximum over the borders."""
+        s = EDGE_LEVELS.bit_length() - 1          # the quotient's bits (0 .. EDGE_LEVELS / 2)
+        return 3 + -(-s // self.EDGE_DIGIT_BITS)
+
     def _edge_level(self, m, col, row, acc):
-        """The edge reference's ``(level, testable)`` of the read issued ``BANK_LATENCY``
-        clocks before (registered, arriving with its cell): the golden
-        ``Scanner.edge_level``. Per border: ``D = acc >> EDGE_D_SHIFT`` and ``N = (2 b d + 1)
-        << EDGE_D_FRAC`` (saturated at ``2**16``, above every ``2 D``); the border is left
-        (``D > 0``, ``N < 2 D``), the pixel testable for it where ``N >= D``, and its level
-        counts the odd multiples ``17 D .. 31 D`` above ``16 N`` (a thermometer code), found
-        from ``16 N - 16 D`` and ``32 D - 16 N`` against ``D, 3 D, 5 D, 7 D``. Over the
-        borders: the thermometers' OR is the largest level, and a pixel is testable unless
-        some border it leaves makes it not."""
+        """The edge reference's ``(level, testable)`` of the read issued
+        :meth:`_edge_level_stages` clocks before (registered, arriving with its cell): the
+        golden ``Scanner.edge_level``. Per border: ``D = acc >> EDGE_D_SHIFT`` and ``N = (2 b
+        d + 1) << EDGE_D_FRAC`` (saturated at ``2**16``, above every ``2 D``); the border is
+        left (``D > 0``, ``N < 2 D``), the pixel testable for it where ``N >= D``, and its
+        level is ``L/2 - q`` with ``q = floor((L (N - D) + D) / (2 D))`` (``L`` =
+        ``EDGE_LEVELS``; ``0 <= q <= L/2``), the golden ``L - floor((L N + D) / (2 D))``
+        with ``L/2`` taken off the quotient. ``q`` comes from a restoring division,
+        ``EDGE_DIGIT_BITS`` bits a clock: the remainder against the divisor's multiples
+        ``j 2 D`` at the digit's place, compared side by side. Over the borders: the largest
+        level, and a pixel is testable unless some border it leaves makes it not."""
         cfg = self._config
         b = cfg.binning
-        if BANK_LATENCY < 4:
-            raise ValueError("the edge level needs a read line of at least 4 clocks")
+        levels = EDGE_LEVELS
+        s = levels.bit_length() - 1
+        r = self.EDGE_DIGIT_BITS
+        digits = -(-s // r)
         dist = (col, cfg.acc_width - 1 - col, row, cfg.acc_height - 1 - row)
         n_sat = 1 << 16
-        wide = signed(24)
+        d_bits = EDGE_FIELD_BITS - EDGE_D_SHIFT              # D, signed
+        # the remainder: below (L + 1) D < 2**(d_bits - 1 + s + 1)
+        rem_shape = unsigned(d_bits + s + 1)
+        lv_shape = unsigned(s)                                # 0 .. L/2 (L/2 = 2**(s - 1))
         # step 1: D and N of the issued read
-        e_d = [Signal(signed(EDGE_FIELD_BITS - EDGE_D_SHIFT), name=f"edge_D_{n}",
-                      reset_less=True) for n in _SIDES]
+        e_d = [Signal(signed(d_bits), name=f"edge_D_{n}", reset_less=True) for n in _SIDES]
         e_n = [Signal(range(n_sat + 1), name=f"edge_N_{n}", reset_less=True) for n in _SIDES]
         for k in range(4):
             half_n = Signal(range(2 * b * max(cfg.acc_width, cfg.acc_height) + 2),
@@ -445,39 +486,62 @@ class Scanner(wiring.Component):
             m.d.sync += [e_d[k].eq(acc[k][EDGE_D_SHIFT:].as_signed()),
                          e_n[k].eq(Mux(half_n >= n_sat >> EDGE_D_FRAC, n_sat,
                                        half_n << EDGE_D_FRAC))]
-        # step 2: whether each border is left and allows the test; the compares' operands
+        # step 2: whether each border is left and allows the test; the division's remainder
+        # L (N - D) + D (0 where the border is not left or not testable: the quotient is then
+        # unused) and divisor 2 D
         leaves = [Signal(name=f"edge_leaves_{n}", reset_less=True) for n in _SIDES]
         allow = [Signal(name=f"edge_allow_{n}", reset_less=True) for n in _SIDES]
-        lo_gap = [Signal(wide, name=f"edge_lo_{n}", reset_less=True) for n in _SIDES]
-        hi_gap = [Signal(wide, name=f"edge_hi_{n}", reset_less=True) for n in _SIDES]
-        mult = [[Signal(wide, name=f"edge_{j}D_{n}", reset_less=True) for j in (1, 3, 5, 7)]
-                for n in _SIDES]
+        rem = [Signal(rem_shape, name=f"edge_rem0_{n}", reset_less=True) for n in _SIDES]
+        # the divisor's multiples 1 .. 2**r - 1 (2 D and, at radix 4, 6 D)
+        mult_shape = unsigned(d_bits + r)
+        div = [[Signal(mult_shape, name=f"edge_{j}x2D0_{n}", reset_less=True)
+                for j in range(1, 1 << r)] for n in _SIDES]
         for k in range(4):
             d, n = e_d[k], e_n[k]
-            m.d.sync += [leaves[k].eq((d > 0) & (n < (d << 1))),
-                         allow[k].eq(n >= d),
-                         lo_gap[k].eq((n << 4) - (d << 4)),
-                         hi_gap[k].eq((d << 5) - (n << 4)),
-                         mult[k][0].eq(d), mult[k][1].eq((d << 1) + d),
-                         mult[k][2].eq((d << 2) + d), mult[k][3].eq((d << 3) - d)]
-        # step 3: per border the thermometer (16 N < (2 j - 1) D for j = 9..16) where left
-        therm = [Signal(8, name=f"edge_therm_{n}", reset_less=True) for n in _SIDES]
-        bad = [Signal(name=f"edge_bad_{n}", reset_less=True) for n in _SIDES]
-        for k in range(4):
-            bits_ = [lo_gap[k] < mult[k][i] for i in range(4)] + \
-                    [hi_gap[k] > mult[k][3 - i] for i in range(4)]
-            m.d.sync += [therm[k].eq(Mux(leaves[k], Cat(*bits_), 0)),
-                         bad[k].eq(leaves[k] & ~allow[k])]
-        # step 4: over the borders (a thermometer's set bits are its level)
-        level = Signal(4, name="edge_level", reset_less=True)
+            use = (d > 0) & (n < (d << 1)) & (n >= d)
+            m.d.sync += [leaves[k].eq((d > 0) & (n < (d << 1))), allow[k].eq(n >= d),
+                         rem[k].eq(Mux(use, ((n - d) << s) + d, 0))]
+            m.d.sync += [div[k][j - 1].eq(Mux(use, (d << 1) * j, 0))
+                         for j in range(1, 1 << r)]
+        # the division's steps, most significant digit first: the remainder less each
+        # multiple at the digit's place side by side; the digit is the largest that leaves it
+        # non-negative (the differences' signs are a thermometer code)
+        quo = [Const(0, lv_shape)] * 4
+        for step, g in enumerate(reversed(range(digits)), start=1):
+            place = g * r
+            width = min(r, s - place)
+            n_rem = [Signal(rem_shape, name=f"edge_rem{step}_{n}", reset_less=True)
+                     for n in _SIDES]
+            n_div = [[Signal(mult_shape, name=f"edge_{j}x2D{step}_{n}", reset_less=True)
+                      for j in range(1, 1 << r)] for n in _SIDES]
+            n_quo = [Signal(lv_shape, name=f"edge_q{step}_{n}", reset_less=True)
+                     for n in _SIDES]
+            for k in range(4):
+                diff = [rem[k] - (div[k][j - 1] << place) for j in range(1, 1 << width)]
+                fits = [~dj[-1] for dj in diff]                   # non-negative
+                digit = Signal(range(1 << width), name=f"edge_digit{step}_{_SIDES[k]}")
+                m.d.comb += digit.eq(sum(f.as_unsigned() for f in fits))
+                new_rem = rem[k]
+                for j in range(1, 1 << width):
+                    new_rem = Mux(fits[j - 1], diff[j - 1][:rem_shape.width], new_rem)
+                m.d.sync += [n_rem[k].eq(new_rem),
+                             n_quo[k].eq(quo[k] | (digit << place)),
+                             *[a.eq(b_) for a, b_ in zip(n_div[k], div[k])]]
+            rem, div, quo = n_rem, n_div, n_quo
+            # leaves and allow travel with the division
+            n_leaves = [Signal(name=f"edge_leaves{step}_{n}", reset_less=True) for n in _SIDES]
+            n_allow = [Signal(name=f"edge_allow{step}_{n}", reset_less=True) for n in _SIDES]
+            m.d.sync += [a.eq(b_) for a, b_ in zip(n_leaves + n_allow, leaves + allow)]
+            leaves, allow = n_leaves, n_allow
+        # last step: over the borders, the largest level L/2 - q of the borders left
+        level = Signal(lv_shape, name="edge_level", reset_less=True)
         testable = Signal(name="edge_testable", reset_less=True)
-        any_ = therm[0] | therm[1] | therm[2] | therm[3]
-        m.d.sync += [level.eq(sum(any_[j] for j in range(8))),
-                     testable.eq(~(bad[0] | bad[1] | bad[2] | bad[3]))]
-        for n in range(BANK_LATENCY - 4):        # (a longer read line: delayed to its end)
-            lv, ts = Signal(4, reset_less=True), Signal(reset_less=True)
-            m.d.sync += [lv.eq(level), ts.eq(testable)]
-            level, testable = lv, ts
+        half = levels // 2
+        lv = [Mux(leaves[k] & allow[k], half - quo[k], 0) for k in range(4)]
+        hi01 = Mux(lv[0] > lv[1], lv[0], lv[1])
+        hi23 = Mux(lv[2] > lv[3], lv[2], lv[3])
+        m.d.sync += [level.eq(Mux(hi01 > hi23, hi01, hi23)),
+                     testable.eq(~Cat(*(leaves[k] & ~allow[k] for k in range(4))).any())]
         return level, testable
 
     def _edge_arrival(self, m, arrive, arrive_win, cell, e_level, e_testable):
@@ -490,12 +554,16 @@ class Scanner(wiring.Component):
         cfg, lay = self._config, self._lay
         F = cfg.frac_bits
         Q = cfg.mean_bits
-        # mean in [0, 2**Q), thr_c in [-2**Q, 2**Q], L <= 8: L thr_c within 2**(Q + 3), K'
+        # levels of 1 / 2**sh, L <= 2**(sh - 1)
+        sh = EDGE_LEVELS.bit_length() - 1
+        lv_bits = len(e_level)
+        # mean in [0, 2**Q), thr_c in [-2**Q, 2**Q]: L thr_c within 2**(Q + sh - 1), K'
         # before the clamp within 2**(Q + 2)
-        wide = signed(Q + 5)
+        wide = signed(Q + sh + 1)
         # the cell with its window's values
         q = {n: Signal(shape, name=f"eq_{n}", reset_less=True) for n, shape in (
-            ("count", lay.count_bits), ("tsum", lay.tsum_bits), ("level", 4), ("pre", 1))}
+            ("count", lay.count_bits), ("tsum", lay.tsum_bits), ("level", lv_bits),
+            ("pre", 1))}
         q_valid = Signal()
         q_win = Signal(arrive_win.shape(), name="eq_win", reset_less=True)
         edge_here = arrive_win.edge_on & ~arrive.inside
@@ -506,7 +574,7 @@ class Scanner(wiring.Component):
         # the count's threshold (counts above FLOOR_COUNTS take thr_fx; 0 is gated)
         s1_valid = Signal()
         s1 = {n: Signal(shape, name=f"e1_{n}", reset_less=True) for n, shape in (
-            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("level", 4),
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("level", lv_bits),
             ("gate", 1), ("thr", signed(lay.thr_bits)))}
         s1_win = Signal(q_win.shape(), name="e1_win", reset_less=True)
         cls = Mux(q["count"] > FLOOR_COUNTS, FLOOR_COUNTS, q["count"] - 1)
@@ -517,31 +585,31 @@ class Scanner(wiring.Component):
         m.d.sync += [s1_valid.eq(q_valid), s1["count"].eq(q["count"]),
                      s1["tsh"].eq(q["tsum"] << F), s1["level"].eq(q["level"]),
                      s1["gate"].eq(q["pre"] & (q["count"] != 0)), s1_win.eq(q_win)]
-        # mean +- thr_c and L thr_c (L <= 8: L[3] alone, or L[0..2]: two adders deep)
+        # mean +- thr_c and the product L thr_c (a registered product: a MULT18X18D on the
+        # board)
         s2_valid = Signal()
         s2 = {n: Signal(shape, name=f"e2_{n}", reset_less=True) for n, shape in (
-            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("level", 4),
-            ("gate", 1), ("hi", wide), ("lo", wide), ("lt", wide))}
+            ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("level", lv_bits),
+            ("gate", 1), ("hi", wide), ("lo", wide))}
         s2_win = Signal(q_win.shape(), name="e2_win", reset_less=True)
         t, lv = s1["thr"], s1["level"]
-        lt = Mux(lv[3], t << 3, Mux(lv[0], t, 0) + Mux(lv[1], t << 1, 0) + Mux(lv[2], t << 2, 0))
+        lt = registered_product(m, "e_lt", lv, t, wide, self._mult)
         mean = s1_win.mean
         m.d.sync += [s2_valid.eq(s1_valid), s2["count"].eq(s1["count"]),
                      s2["tsh"].eq(s1["tsh"]), s2["level"].eq(lv), s2["gate"].eq(s1["gate"]),
-                     s2["hi"].eq(mean + t), s2["lo"].eq(mean - t), s2["lt"].eq(lt),
-                     s2_win.eq(s1_win)]
-        # K' before the clamp: mean +- thr_c - (L (half +- thr_c) >> 4), where L half is a
-        # multiple of 16: (L << (Q - 5)) + (+-L thr_c >> 4)
+                     s2["hi"].eq(mean + t), s2["lo"].eq(mean - t), s2_win.eq(s1_win)]
+        # K' before the clamp: mean +- thr_c - (L (half +- thr_c) >> sh), where L half is a
+        # multiple of 2**sh: (L << (Q - 1 - sh)) + (+-L thr_c >> sh)
         s3_valid = Signal()
         s3 = {n: Signal(shape, name=f"e3_{n}", reset_less=True) for n, shape in (
             ("count", lay.count_bits), ("tsh", lay.tsum_bits + F), ("gate", 1),
             ("hi", wide), ("lo", wide))}
         s3_win = Signal(q_win.shape(), name="e3_win", reset_less=True)
-        lhalf = s2["level"] << (Q - 5)
+        lhalf = s2["level"] << (Q - 1 - sh)
         m.d.sync += [s3_valid.eq(s2_valid), s3["count"].eq(s2["count"]),
                      s3["tsh"].eq(s2["tsh"]), s3["gate"].eq(s2["gate"]), s3_win.eq(s2_win),
-                     s3["hi"].eq(s2["hi"] - lhalf - (s2["lt"] >> 4)),
-                     s3["lo"].eq(s2["lo"] - lhalf - ((-s2["lt"]) >> 4))]
+                     s3["hi"].eq(s2["hi"] - lhalf - (lt >> sh)),
+                     s3["lo"].eq(s2["lo"] - lhalf - ((-lt) >> sh))]
         # the clamp to [-1, 2**Q - 1] (bit tests: negative, or a bit from Q up set)
         assert cfg.k_min == -1 and cfg.k_max == (1 << Q) - 1
 

@@ -1,7 +1,7 @@
 """The edge reference (``AlgorithmParams.edge_ref``): the float reference's view interval of
 each pixel and the time test it gives the strip outside the view clip; the golden model's
-integer form (per border a displacement linear along it from the host, the deficit in
-sixteenths). The RTL's Scanner against the golden model: tests/test_hdl_scanner_edge.py; the
+integer form (per border a displacement linear along it from the host, the deficit in steps
+of ``1 / EDGE_LEVELS``), which quantises the float reference's default (linear) form. The RTL's Scanner against the golden model: tests/test_hdl_scanner_edge.py; the
 whole pipeline: tests/test_sim_fast.py."""
 
 from __future__ import annotations
@@ -178,9 +178,8 @@ def test_params_and_configs():
 def test_golden_edge_level_by_hand():
     """Left border only, the scene within 10 px of it leaves over the window (``D = 10``): a
     pixel ``d`` columns in leaves after ``(d + 1/2) / 10`` of the window. Column 0: u 0.05, not
-    testable; column 7: u 0.75, level 4; column 9: u 0.95, level 1 (0.8 sixteenths, rounded);
-    column 10 and on: in view
-    all window. Where ``dd`` takes the displacement to 0 or below (from row 5 on here) the
+    testable; column 7: u 0.75, level 16 (of 64); column 9: u 0.95, level 3 (3.2, rounded);
+    column 10 and on: in view all window. Where ``dd`` takes the displacement to 0 or below (from row 5 on here) the
     border is not left: level 0."""
     cfg = PipelineConfig.from_params(AlgorithmParams(window_us=W, threshold=0.15,
                                                      clip_view=True, edge_ref=True), (240, 180))
@@ -190,7 +189,8 @@ def test_golden_edge_level_by_hand():
     level, ok = Scanner(cfg).edge_level(e, np.array([0, 7, 9, 10, 30, 0, 0]),
                                         np.array([0, 0, 0, 0, 0, 4, 5]), (180, 240))
     assert list(ok) == [False, True, True, True, True, False, True]
-    assert list(level[1:5]) == [4, 1, 0, 0] and level[6] == 0
+    assert EDGE_LEVELS == 64
+    assert list(level[1:5]) == [16, 3, 0, 0] and level[6] == 0
     # row 4: D = 2, column 0 leaves after 0.25: not testable
 
 
@@ -216,8 +216,8 @@ def test_edge_slopes_against_the_view_interval():
 def test_edge_slopes_follow_the_scene_along_the_border(rate):
     """Under a roll the scene slides along the left and right borders as it leaves them, so
     ``D`` must be placed where that scene lies at the window start: the golden levels then
-    are within one of the float reference's nearly everywhere (62 % with ``D`` at the border
-    pixel's own row). Under a yaw the flow slows towards the centre: ``D`` measured at 3/4 of
+    are within a sixteenth of the float reference's exact interval nearly everywhere (62 %
+    with ``D`` at the border pixel's own row). Under a yaw the flow slows towards the centre: ``D`` measured at 3/4 of
     the window gets the testability (u >= 1/2) of all but 1 % of the strip right (6.5 % with
     ``D`` measured at the end; scripts/edge_levels.py)."""
     cam = DAVIS240
@@ -235,11 +235,10 @@ def test_edge_slopes_follow_the_scene_along_the_border(rate):
                   dd=tuple(e[f"edge_{s}_dd"] for s in names), hi=(0,) * 5, lo=(0,) * 5,
                   d_hi=(0,) * 5, d_lo=(0,) * 5)
     level, ok = Scanner(cfg).edge_level(et, strip % 240, strip // 240, (180, 240))
-    want = 16 - np.ceil(16 * u[strip] - 1e-9)          # the deficit rounded down
-    rounded = np.floor(16 * (1 - u[strip]) + 0.5)      # ... and to the nearest, the golden's
+    deficit = 1.0 - u[strip]
+    got = level / EDGE_LEVELS
     assert ok.mean() > 0.95
-    assert (np.abs(level - rounded) <= 1).mean() > 0.98
-    assert (np.abs(level - want) <= 1).mean() > 0.98
+    assert (np.abs(got - deficit) <= 1 / 16).mean() > 0.98
     assert (ok != (u[strip] >= 0.5)).mean() < 0.01
 
 
@@ -271,8 +270,9 @@ def test_golden_levels_quantise_the_float_linear_form(rate):
     t = ok & (u < 1.0)
     assert t.sum() > 300
     err = np.abs(level[t] - EDGE_LEVELS * (1 - u[t]))
-    # (beyond the half level only where D is a pixel or less, near its line's zero)
-    assert (err <= 0.5 + 1e-3).mean() > 0.99 and err.max() < 1.0
+    # (beyond the half level only where D is a pixel or less, near its line's zero: 2 % of
+    # the strip under the roll)
+    assert (err <= 0.5 + 1e-3).mean() > 0.97 and err.max() < 1.0
     t_in, t_out = view_fraction(0, W, om, cam, p, pixels=strip)
     exact = (t_out - t_in + 1.0) / W
     both = t & (exact >= 0.5)

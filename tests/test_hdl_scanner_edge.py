@@ -141,7 +141,13 @@ def test_edge_reference_tiny_frames_back_to_back(shape):
 
 
 def test_edge_reference_latency():
-    """Four clocks more than the clip-only test from the record to the first bit (the
-    strip pixel's K' before its products), at one bit a clock (the full-rate test)."""
+    """Six clocks more than the clip-only test from the record to the first bit: four for
+    the strip pixel's K' before its products, two for its level's division, which takes
+    longer than the bank's read (``Scanner._edge_level_stages``); at one bit a clock (the
+    full-rate test)."""
+    from evcollide.hdl.bank import BANK_LATENCY
+    from evcollide.hdl.scanner import Scanner
+    extra = Scanner(EDGE_CFG)._edge_level_stages() - BANK_LATENCY
+    assert extra == 2
     lat = [first_bit_latency(cfg) for cfg in (TEST_CFG, EDGE_CFG)]
-    assert lat[1] == lat[0] + 4, lat
+    assert lat[1] == lat[0] + 4 + extra, lat
