@@ -98,8 +98,9 @@ class EventPipeline(wiring.Component):
     (``"memory"``, or ``"dp16kd"`` for an ECP5 board top: see :class:`.bank.Bank`);
     ``mult_primitive`` (``"fabric"``, or ``"mult18x18d"`` for an ECP5 board top: see
     :data:`.warp_unit.MULT_PRIMITIVES`); ``edge_fifo_depth`` (>= 2, default
-    :attr:`EDGE_FIFO_DEPTH`; with the edge reference only; below :attr:`edge_bound` the
-    coefficient input can wait for the edge FIFO, which only tests want).
+    :attr:`EDGE_FIFO_DEPTH`; with the edge reference only; below :attr:`edge_bound` less
+    :attr:`EDGE_HEAD_DEPTH` the coefficient input can wait for the edge FIFO, which only tests
+    want).
     """
 
     #: Entries of the edge FIFO (``config.edge_ref``) by default. A window's entry is written
@@ -108,18 +109,21 @@ class EventPipeline(wiring.Component):
     #: coefficient buffers, one of them the window whose CLOSE is in its pipeline, and its
     #: 4-entry close FIFO: 6), the Accumulator (the CLOSE it drains or holds for the
     #: hand-off, and the ``o_info`` register: 2) or the MeanUnit (1). Every hand-off between
-    #: them moves a window on the clock it transfers, so the FIFO holds at most 6 + 2 + 1 = 9
-    #: entries (:attr:`edge_bound`), and at most 8 while the WarpUnit's coefficient side is
-    #: ready (a buffer free): with 9 entries or more it is never full when the WarpUnit could
-    #: take a set, so it never stalls the coefficient input where the WarpUnit would not (on
-    #: the board the sets share the host link with the events, and a set held up there would
-    #: hold up the events that close windows). 16: the LUT RAM's blocks are 16 words deep, so
-    #: the 7 entries of margin cost no LUT RAM (a 15-entry ring and the output register,
-    #: :class:`StreamFIFO` ``storage="lutram"``). tests/test_hdl_pipeline.py
-    #: ``test_edge_fifo_never_holds_up_the_coefficients`` reaches the 9 and checks the FIFO
-    #: is never full while the WarpUnit is ready (and ``test_edge_fifo_bound_is_tight`` that
-    #: with 8 entries it is).
+    #: them moves a window on the clock it transfers, so the edge FIFO and the head FIFO
+    #: after it (:attr:`EDGE_HEAD_DEPTH` entries, by the Scanner) hold at most 6 + 2 + 1 = 9
+    #: entries together (:attr:`edge_bound`), and at most 8 while the WarpUnit's coefficient
+    #: side is ready (a buffer free); the head FIFO fills first, so with ``9 - 2`` entries or
+    #: more the edge FIFO is never full when the WarpUnit could take a set, and never stalls
+    #: the coefficient input where the WarpUnit would not (on the board the sets share the
+    #: host link with the events, and a set held up there would hold up the events that close
+    #: windows). 16: the LUT RAM's blocks are 16 words deep, so the margin costs no LUT RAM (a
+    #: 15-entry ring and the output register, :class:`StreamFIFO` ``storage="lutram"``).
+    #: tests/test_hdl_pipeline.py ``test_edge_fifo_never_holds_up_the_coefficients`` reaches
+    #: the 9 and checks the edge FIFO is never full while the WarpUnit is ready (and
+    #: ``test_edge_fifo_bound_is_tight`` that with 6 entries it is).
     EDGE_FIFO_DEPTH = 16
+    #: Entries of the register FIFO between the edge FIFO and the Scanner's join.
+    EDGE_HEAD_DEPTH = 2
 
     def __init__(self, config: PipelineConfig, *, overflow: str = "stall",
                  input_fifo_depth: int = 16, lanes=None, t_bits: int = 32,
@@ -168,8 +172,9 @@ class EventPipeline(wiring.Component):
 
     @property
     def edge_bound(self) -> int:
-        """The most entries the edge FIFO holds (:attr:`EDGE_FIFO_DEPTH`): the windows whose
-        set was taken and whose record the Scanner has not taken."""
+        """The most entries the edge FIFO and its head FIFO hold together
+        (:attr:`EDGE_FIFO_DEPTH`): the windows whose set was taken and whose record the
+        Scanner has not taken."""
         return WarpUnit.WINDOWS_HELD + Accumulator.WINDOWS_HELD + MeanUnit.WINDOWS_HELD
 
     def _status(self, info):
@@ -268,8 +273,14 @@ class EventPipeline(wiring.Component):
         if cfg.edge_ref:
             # The join: the Scanner takes the MeanUnit's record and the edge FIFO's head
             # together. (The head is always there first: a window's entry is written when
-            # its set is taken, before its CLOSE can enter the WarpUnit.)
-            mo, eo, si = mean.o_stream, edge_fifo.o_stream, scanner.i_info
+            # its set is taken, before its CLOSE can enter the WarpUnit.) The head comes
+            # through a two-entry register FIFO placed with the Scanner: without it the
+            # Scanner's start (``scanning`` -> its ready) ran through the join into the LUT
+            # RAM FIFO's read side across the die (86.9 MHz, docs/board.md "Session 19").
+            m.submodules.edge_head = edge_head = StreamFIFO(lay.edge, self.EDGE_HEAD_DEPTH)
+            wiring.connect(m, edge_fifo.o_stream, edge_head.i_stream)
+            self.edge_probe["head_level"] = edge_head.level
+            mo, eo, si = mean.o_stream, edge_head.o_stream, scanner.i_info
             m.d.comb += [
                 *[si.payload[n].eq(mo.payload[n]) for n in lay.window_info.members],
                 *[si.payload[n].eq(eo.payload[n]) for n in lay.edge.members],

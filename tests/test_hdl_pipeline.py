@@ -387,7 +387,8 @@ def edge_fifo_run(depth=None, seed=0):
     closes a run of empty windows back to back), the coefficient sets offered as fast as they
     are taken and the output stalled for up to 1500 clocks at a time (``depth``: the edge
     FIFO's, default the pipeline's). Returns the result, the expected windows and ``seen``:
-    the edge FIFO's highest level (``max``), the clocks on which it was full while the
+    the highest level of the edge FIFO and its head FIFO together (``max``) and of the edge
+    FIFO alone (``max_fifo``), the clocks on which the edge FIFO was full while the
     WarpUnit's coefficient side was ready (``full_ready``) and the pipeline (``dut``)."""
     cfg = EDGE_CFG
     rng = np.random.default_rng(seed)
@@ -402,15 +403,17 @@ def edge_fifo_run(depth=None, seed=0):
     ev = make_events(t[order], x[order], y[order], rng.integers(0, 2, t.size))
     plan = CoeffPlan(cfg, 5)
     full = EventPipeline.EDGE_FIFO_DEPTH if depth is None else depth
-    seen = {"max": 0, "full_ready": 0, "dut": None}
+    seen = {"max": 0, "max_fifo": 0, "full_ready": 0, "dut": None}
 
     async def probe(ctx, dut):
-        # every clock: the FIFO's level and whether the WarpUnit's coefficient side is ready
+        # every clock: the FIFOs' levels and whether the WarpUnit's coefficient side is ready
         seen["dut"] = dut
         pr = dut.edge_probe
         while True:
-            _, _, level, ready = await ctx.tick().sample(pr["level"], pr["warp_ready"])
-            seen["max"] = max(seen["max"], level)
+            _, _, level, head, ready = await ctx.tick().sample(pr["level"], pr["head_level"],
+                                                                pr["warp_ready"])
+            seen["max"] = max(seen["max"], level + head)
+            seen["max_fifo"] = max(seen["max_fifo"], level)
             seen["full_ready"] += int(level == full and ready)
 
     res = simulate_pipeline(cfg, ev, plan, snk=Pacing(0.02, 1500, seed + 1),
@@ -420,9 +423,10 @@ def edge_fifo_run(depth=None, seed=0):
 
 
 def test_edge_fifo_never_holds_up_the_coefficients():
-    # The edge FIFO (the edge reference's fields beside the records) reaches its bound, the
-    # windows held by the WarpUnit, the Accumulator and the MeanUnit (9), and is never full
-    # while the WarpUnit could take a set; every window equals the golden model's.
+    # The edge FIFO and its head FIFO (the edge reference's fields beside the records) reach
+    # their bound, the windows held by the WarpUnit, the Accumulator and the MeanUnit (9),
+    # and the edge FIFO is never full while the WarpUnit could take a set; every window
+    # equals the golden model's.
     res, exp, seen = edge_fifo_run()
     dut = seen["dut"]
     compare(res, exp, "edge FIFO")
@@ -432,13 +436,14 @@ def test_edge_fifo_never_holds_up_the_coefficients():
     assert seen["full_ready"] == 0, seen
 
 
-@pytest.mark.parametrize("depth", [8, 9])
+@pytest.mark.parametrize("depth", [6, 7])
 def test_edge_fifo_bound_is_tight(depth):
-    # The same run with the FIFO at the bound (9: full only while the WarpUnit's buffers are
-    # both loaded) and one entry below it, where the check above fails (the FIFO is full
-    # while the WarpUnit could take a set: it would hold up the coefficient input). The
-    # windows equal the golden model's either way.
+    # The same run with the edge FIFO at the bound less the head FIFO's two (7: full only
+    # while the WarpUnit's buffers are both loaded) and one entry below it, where the check
+    # above fails (the FIFO is full while the WarpUnit could take a set: it would hold up
+    # the coefficient input). The windows equal the golden model's either way.
     res, exp, seen = edge_fifo_run(depth)
     compare(res, exp, f"edge FIFO of {depth}")
-    assert seen["max"] == depth
-    assert (seen["full_ready"] > 0) == (depth < seen["dut"].edge_bound), seen
+    dut = seen["dut"]
+    assert seen["max_fifo"] == depth
+    assert (seen["full_ready"] > 0) == (depth < dut.edge_bound - dut.EDGE_HEAD_DEPTH), seen
