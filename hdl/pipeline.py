@@ -99,8 +99,8 @@ class EventPipeline(wiring.Component):
     ``mult_primitive`` (``"fabric"``, or ``"mult18x18d"`` for an ECP5 board top: see
     :data:`.warp_unit.MULT_PRIMITIVES`); ``edge_fifo_depth`` (>= 2, default
     :attr:`EDGE_FIFO_DEPTH`; with the edge reference only; below :attr:`edge_bound` less
-    :attr:`EDGE_HEAD_DEPTH` the coefficient input can wait for the edge FIFO, which only tests
-    want).
+    :attr:`EDGE_TAIL_DEPTH` and :attr:`EDGE_HEAD_DEPTH` the coefficient input can wait for the
+    edge path, which only tests want).
     """
 
     #: Entries of the edge FIFO (``config.edge_ref``) by default. A window's entry is written
@@ -109,20 +109,24 @@ class EventPipeline(wiring.Component):
     #: coefficient buffers, one of them the window whose CLOSE is in its pipeline, and its
     #: 4-entry close FIFO: 6), the Accumulator (the CLOSE it drains or holds for the
     #: hand-off, and the ``o_info`` register: 2) or the MeanUnit (1). Every hand-off between
-    #: them moves a window on the clock it transfers, so the edge FIFO and the head FIFO
-    #: after it (:attr:`EDGE_HEAD_DEPTH` entries, by the Scanner) hold at most 6 + 2 + 1 = 9
-    #: entries together (:attr:`edge_bound`), and at most 8 while the WarpUnit's coefficient
-    #: side is ready (a buffer free); the head FIFO fills first, so with ``9 - 2`` entries or
-    #: more the edge FIFO is never full when the WarpUnit could take a set, and never stalls
-    #: the coefficient input where the WarpUnit would not (on the board the sets share the
+    #: them moves a window on the clock it transfers, so the edge FIFO and the register FIFOs
+    #: before and after it (the tail by the fork, :attr:`EDGE_TAIL_DEPTH` entries; the head
+    #: by the Scanner, :attr:`EDGE_HEAD_DEPTH`) hold at most 6 + 2 + 1 = 9 entries together
+    #: (:attr:`edge_bound`), and at most 8 while the WarpUnit's coefficient side is ready (a
+    #: buffer free). The tail is full only when all three are (it takes a set a clock and
+    #: passes it on the next), so with ``9 - 3 - 2 = 4`` entries or more in the edge FIFO the
+    #: tail is never full when the WarpUnit could take a set, and the coefficient input never
+    #: waits for the edge path where the WarpUnit would not (on the board the sets share the
     #: host link with the events, and a set held up there would hold up the events that close
     #: windows). 16: the LUT RAM's blocks are 16 words deep, so the margin costs no LUT RAM (a
     #: 15-entry ring and the output register, :class:`StreamFIFO` ``storage="lutram"``).
     #: tests/test_hdl_pipeline.py ``test_edge_fifo_never_holds_up_the_coefficients`` reaches
-    #: the 9 and checks the edge FIFO is never full while the WarpUnit is ready (and
-    #: ``test_edge_fifo_bound_is_tight`` that with 6 entries it is).
+    #: the 9 and checks the tail is never full while the WarpUnit is ready (and
+    #: ``test_edge_fifo_bound_is_tight`` that with an edge FIFO of 3 entries it is).
     EDGE_FIFO_DEPTH = 16
-    #: Entries of the register FIFO between the edge FIFO and the Scanner's join.
+    #: Entries of the register FIFO between the fork and the edge FIFO (three: it takes a set
+    #: a clock) and of the one between the edge FIFO and the Scanner's join.
+    EDGE_TAIL_DEPTH = 3
     EDGE_HEAD_DEPTH = 2
 
     def __init__(self, config: PipelineConfig, *, overflow: str = "stall",
@@ -172,7 +176,7 @@ class EventPipeline(wiring.Component):
 
     @property
     def edge_bound(self) -> int:
-        """The most entries the edge FIFO and its head FIFO hold together
+        """The most entries the edge FIFO and its tail and head FIFOs hold together
         (:attr:`EDGE_FIFO_DEPTH`): the windows whose set was taken and whose record the
         Scanner has not taken."""
         return WarpUnit.WINDOWS_HELD + Accumulator.WINDOWS_HELD + MeanUnit.WINDOWS_HELD
@@ -249,10 +253,18 @@ class EventPipeline(wiring.Component):
             # at the Scanner below (EDGE_FIFO_DEPTH: it never holds up a set). The WarpUnit's
             # part of the set is its low bits, the edge fields its high ones.
             assert all(lay.coeffs[n].offset == f.offset for n, f in lay.warp_coeffs)
+            # The fork writes a two-entry register FIFO placed with the coefficient register,
+            # which feeds the LUT RAM FIFO: without it the fork's ready (the length FIFO's
+            # level -> coeff_reg's read side) ran on into the LUT RAM FIFO's write side
+            # across the die (95.6 MHz, docs/board.md "Session 19").
+            m.submodules.edge_tail = edge_tail = StreamFIFO(lay.edge, self.EDGE_TAIL_DEPTH)
             m.submodules.edge_fifo = edge_fifo = StreamFIFO(lay.edge, self._edge_depth,
                                                             storage="lutram")
-            forks.append((edge_fifo.i_stream, Cat(*(ic.payload[n] for n in lay.edge.members))))
-            self.edge_probe = {"level": edge_fifo.level, "warp_ready": warp.i_coeff.ready}
+            wiring.connect(m, edge_tail.o_stream, edge_fifo.i_stream)
+            forks.append((edge_tail.i_stream, Cat(*(ic.payload[n] for n in lay.edge.members))))
+            self.edge_probe = {"level": edge_fifo.level, "tail_level": edge_tail.level,
+                               "tail_ready": edge_tail.i_stream.ready,
+                               "warp_ready": warp.i_coeff.ready}
         if len(forks) == 1:
             wiring.connect(m, wiring.flipped(self.i_coeff), warp.i_coeff)
         else:

@@ -387,9 +387,10 @@ def edge_fifo_run(depth=None, seed=0):
     closes a run of empty windows back to back), the coefficient sets offered as fast as they
     are taken and the output stalled for up to 1500 clocks at a time (``depth``: the edge
     FIFO's, default the pipeline's). Returns the result, the expected windows and ``seen``:
-    the highest level of the edge FIFO and its head FIFO together (``max``) and of the edge
-    FIFO alone (``max_fifo``), the clocks on which the edge FIFO was full while the
-    WarpUnit's coefficient side was ready (``full_ready``) and the pipeline (``dut``)."""
+    the highest level of the edge FIFO and its tail and head FIFOs together (``max``) and of
+    the edge FIFO alone (``max_fifo``), the clocks on which the fork's side of the edge path
+    (the tail) was full while the WarpUnit's coefficient side was ready (``full_ready``) and
+    the pipeline (``dut``)."""
     cfg = EDGE_CFG
     rng = np.random.default_rng(seed)
     # per cluster 40 events anywhere and 80 late ones in a 5 x 4 blob (mask pixels)
@@ -410,11 +411,12 @@ def edge_fifo_run(depth=None, seed=0):
         seen["dut"] = dut
         pr = dut.edge_probe
         while True:
-            _, _, level, head, ready = await ctx.tick().sample(pr["level"], pr["head_level"],
-                                                                pr["warp_ready"])
-            seen["max"] = max(seen["max"], level + head)
+            _, _, level, tail, head, tail_ready, ready = await ctx.tick().sample(
+                pr["level"], pr["tail_level"], pr["head_level"], pr["tail_ready"],
+                pr["warp_ready"])
+            seen["max"] = max(seen["max"], level + tail + head)
             seen["max_fifo"] = max(seen["max_fifo"], level)
-            seen["full_ready"] += int(level == full and ready)
+            seen["full_ready"] += int(not tail_ready and ready)
 
     res = simulate_pipeline(cfg, ev, plan, snk=Pacing(0.02, 1500, seed + 1),
                             edge_fifo_depth=depth, monitors=[probe],
@@ -423,10 +425,10 @@ def edge_fifo_run(depth=None, seed=0):
 
 
 def test_edge_fifo_never_holds_up_the_coefficients():
-    # The edge FIFO and its head FIFO (the edge reference's fields beside the records) reach
-    # their bound, the windows held by the WarpUnit, the Accumulator and the MeanUnit (9),
-    # and the edge FIFO is never full while the WarpUnit could take a set; every window
-    # equals the golden model's.
+    # The edge FIFO and its tail and head FIFOs (the edge reference's fields beside the
+    # records) reach their bound, the windows held by the WarpUnit, the Accumulator and the
+    # MeanUnit (9), and the fork's side of them is never full while the WarpUnit could take
+    # a set; every window equals the golden model's.
     res, exp, seen = edge_fifo_run()
     dut = seen["dut"]
     compare(res, exp, "edge FIFO")
@@ -436,14 +438,16 @@ def test_edge_fifo_never_holds_up_the_coefficients():
     assert seen["full_ready"] == 0, seen
 
 
-@pytest.mark.parametrize("depth", [6, 7])
+@pytest.mark.parametrize("depth", [3, 4])
 def test_edge_fifo_bound_is_tight(depth):
-    # The same run with the edge FIFO at the bound less the head FIFO's two (7: full only
-    # while the WarpUnit's buffers are both loaded) and one entry below it, where the check
-    # above fails (the FIFO is full while the WarpUnit could take a set: it would hold up
-    # the coefficient input). The windows equal the golden model's either way.
+    # The same run with the edge FIFO at the bound less its tail's three and head's two (4:
+    # the three full together only while the WarpUnit's buffers are both loaded) and one
+    # entry below it, where the check above fails (the tail is full while the WarpUnit could
+    # take a set: it would hold up the coefficient input). The windows equal the golden
+    # model's either way.
     res, exp, seen = edge_fifo_run(depth)
     compare(res, exp, f"edge FIFO of {depth}")
     dut = seen["dut"]
     assert seen["max_fifo"] == depth
-    assert (seen["full_ready"] > 0) == (depth < dut.edge_bound - dut.EDGE_HEAD_DEPTH), seen
+    need = dut.edge_bound - dut.EDGE_TAIL_DEPTH - dut.EDGE_HEAD_DEPTH
+    assert need == 4 and (seen["full_ready"] > 0) == (depth < need), seen
