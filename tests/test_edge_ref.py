@@ -212,6 +212,17 @@ def test_edge_slopes_against_the_view_interval():
         assert np.abs(u - (t_out + 1) / W).max() < 0.04, (col, u, (t_out + 1) / W)
 
 
+def _golden_levels(cfg, p, omega, strip):
+    """The golden model's ``(level, testable)`` of the davis240 grid pixels ``strip`` in a
+    window at ``omega`` rad/s, from the host's displacement lines."""
+    e = edge_slopes(W, omega, DAVIS240, p)
+    names = ("left", "right", "top", "bottom")
+    et = EdgeTest(d0=tuple(e[f"edge_{s}_d0"] for s in names),
+                  dd=tuple(e[f"edge_{s}_dd"] for s in names), hi=(0,) * 5, lo=(0,) * 5,
+                  d_hi=(0,) * 5, d_lo=(0,) * 5)
+    return Scanner(cfg).edge_level(et, strip % 240, strip // 240, (180, 240))
+
+
 @pytest.mark.parametrize("rate", [(0.0, 0.0, 5.0), (0.0, 6.5, 0.0)])
 def test_edge_slopes_follow_the_scene_along_the_border(rate):
     """Under a roll the scene slides along the left and right borders as it leaves them, so
@@ -229,12 +240,7 @@ def test_edge_slopes_follow_the_scene_along_the_border(rate):
     u = (t_out - t_in + 1.0) / W
     strip = np.flatnonzero((u >= 0.5) & (u < 1.0))
     assert strip.size > 500
-    e = edge_slopes(W, roll, cam, p)
-    names = ("left", "right", "top", "bottom")
-    et = EdgeTest(d0=tuple(e[f"edge_{s}_d0"] for s in names),
-                  dd=tuple(e[f"edge_{s}_dd"] for s in names), hi=(0,) * 5, lo=(0,) * 5,
-                  d_hi=(0,) * 5, d_lo=(0,) * 5)
-    level, ok = Scanner(cfg).edge_level(et, strip % 240, strip // 240, (180, 240))
+    level, ok = _golden_levels(cfg, p, roll, strip)
     deficit = 1.0 - u[strip]
     got = level / EDGE_LEVELS
     assert ok.mean() > 0.95
@@ -260,12 +266,7 @@ def test_golden_levels_quantise_the_float_linear_form(rate):
     strip = np.flatnonzero(~keep.ravel())
     assert strip.size > 500
     u = edge_view(edge_depths(W, om, cam, p), (180, 240), 1, strip)
-    e = edge_slopes(W, om, cam, p)
-    names = ("left", "right", "top", "bottom")
-    et = EdgeTest(d0=tuple(e[f"edge_{s}_d0"] for s in names),
-                  dd=tuple(e[f"edge_{s}_dd"] for s in names), hi=(0,) * 5, lo=(0,) * 5,
-                  d_hi=(0,) * 5, d_lo=(0,) * 5)
-    level, ok = Scanner(cfg).edge_level(et, strip % 240, strip // 240, (180, 240))
+    level, ok = _golden_levels(cfg, p, om, strip)
     assert (ok != (u >= 0.5)).mean() < 1e-3
     t = ok & (u < 1.0)
     assert t.sum() > 300
