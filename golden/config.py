@@ -805,10 +805,11 @@ class PipelineConfig:
 
     @property
     def test_names(self) -> tuple[str, ...]:
-        """The per-window time test's fields of :class:`WindowCoeffs` that travel with each
-        window's coefficient set through the hardware to the MeanUnit and the Scanner:
-        :data:`TEST_NAMES` on a configuration with ``per_window_test``, and with ``edge_ref``
-        also :data:`EDGE_NAMES`; none elsewhere."""
+        """The per-window time test's fields of :class:`WindowCoeffs` in each window's
+        coefficient set: :data:`TEST_NAMES` on a configuration with ``per_window_test`` (in
+        the hardware they travel with the window's records to the MeanUnit and the Scanner),
+        and with ``edge_ref`` also :data:`EDGE_NAMES` (which travel beside the records to the
+        Scanner, in the edge FIFO); none elsewhere."""
         if not self.per_window_test:
             return ()
         return TEST_NAMES + (EDGE_NAMES if self.edge_ref else ())
