@@ -37,10 +37,11 @@ set must be loaded for window k to close on anything but the host's closing tick
 
 The edge reference (``config.edge_ref``): its nine fields of each set (``Layouts.edge``, 209
 bits) do not travel in the records. The set (after a register stage, ``coeff_reg``) is forked
-into the WarpUnit's part (``Layouts.warp_coeffs``) and the edge FIFO (``edge_fifo``: one entry a
-window, in window order), and at the Scanner the MeanUnit's record and the FIFO's head are
-joined into the Scanner's record (``Layouts.scan_info``), both taken together. The FIFO never
-holds up a set the WarpUnit could take (:attr:`EventPipeline.EDGE_FIFO_DEPTH`).
+into the WarpUnit's part (``Layouts.warp_coeffs``) and the edge path (``edge_tail``, a register
+FIFO, then the LUT RAM ``edge_fifo``, then ``edge_head``, another register FIFO: one entry a
+window, in window order), and at the Scanner the MeanUnit's record and the head's entry are
+joined into the Scanner's record (``Layouts.scan_info``), both taken together. The edge path
+never holds up a set the WarpUnit could take (:attr:`EventPipeline.EDGE_FIFO_DEPTH`).
 
 Elaboration-time: the frame, binning, widths (the whole :class:`PipelineConfig`), the warp
 order and formats, the morphology sequence, the bank block structure (``lanes``), the input
@@ -148,8 +149,10 @@ class EventPipeline(wiring.Component):
         self._mult = mult_primitive
         self._edge_depth = check_int(self, "edge_fifo_depth", self.EDGE_FIFO_DEPTH
                                      if edge_fifo_depth is None else edge_fifo_depth, 2)
-        #: Filled by :meth:`elaborate` with the edge reference, for tests: the edge FIFO's
-        #: ``level`` and the WarpUnit's ``i_coeff.ready`` (``"level"``, ``"warp_ready"``).
+        #: Filled by :meth:`elaborate` with the edge reference, for tests: the levels of the
+        #: edge FIFO, its tail and its head (``"level"``, ``"tail_level"``, ``"head_level"``),
+        #: the tail's ``i_stream.ready`` (``"tail_ready"``) and the WarpUnit's
+        #: ``i_coeff.ready`` (``"warp_ready"``).
         self.edge_probe: dict | None = None
         self._t_bits = check_int(self, "t_bits", t_bits, 2, 64)
         self._lay = lay = layouts(config, t_bits)
@@ -253,8 +256,8 @@ class EventPipeline(wiring.Component):
             # at the Scanner below (EDGE_FIFO_DEPTH: it never holds up a set). The WarpUnit's
             # part of the set is its low bits, the edge fields its high ones.
             assert all(lay.coeffs[n].offset == f.offset for n, f in lay.warp_coeffs)
-            # The fork writes a two-entry register FIFO placed with the coefficient register,
-            # which feeds the LUT RAM FIFO: without it the fork's ready (the length FIFO's
+            # The fork writes a three-entry register FIFO (it takes a set a clock) placed with
+            # the coefficient register, which feeds the LUT RAM FIFO: without it the fork's ready (the length FIFO's
             # level -> coeff_reg's read side) ran on into the LUT RAM FIFO's write side
             # across the die (95.6 MHz, docs/board.md "Session 19").
             m.submodules.edge_tail = edge_tail = StreamFIFO(lay.edge, self.EDGE_TAIL_DEPTH)
