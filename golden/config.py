@@ -35,7 +35,8 @@ from .params import FLOOR_COUNTS, MORPHOLOGIES, SCORES, AlgorithmParams, check_f
 from .types import Camera
 
 __all__ = [
-    "COEFF_NAMES", "TEST_NAMES", "EDGE_NAMES", "EDGE_D_FRAC", "EDGE_D_SHIFT", "EDGE_LEVELS",
+    "COEFF_NAMES", "TEST_NAMES", "EDGE_NAMES", "EDGE_FIELD_BITS", "EDGE_FIELD_MAX",
+    "EDGE_D_FRAC", "EDGE_D_SHIFT", "EDGE_LEVELS",
     "WARP_ORDERS", "PRESETS", "MAX_RATE", "ERR_PX", "ERR_CONST_PX",
     "ECP5_EBR_BITS", "LFE5U_85F_EBR", "EXTERNAL_WORD_BITS", "RK3_SPAN_US", "default_warp_order",
     "CoeffFormat", "WarpFormat", "WindowCoeffs", "PipelineConfig", "morphology_stages",
@@ -52,6 +53,12 @@ TEST_NAMES = ("two_sided", "floor", "clip_left", "clip_right", "clip_top", "clip
 #: (docs/fixed-point.md, "The edge reference").
 EDGE_NAMES = ("edge_ref",) + tuple(f"edge_{s}_{k}" for s in ("left", "right", "top", "bottom")
                                    for k in ("d0", "dd"))
+#: Width of the displacement fields ``edge_*_d0``, ``edge_*_dd`` (signed: each in
+#: ``[-EDGE_FIELD_MAX, EDGE_FIELD_MAX)``, and so is the line all along its border; the RTL's
+#: accumulators along the borders are as wide).
+EDGE_FIELD_BITS = 26
+EDGE_FIELD_MAX = 1 << (EDGE_FIELD_BITS - 1)
+_EDGE_RANGE = f"[-2**{EDGE_FIELD_BITS - 1}, 2**{EDGE_FIELD_BITS - 1})"
 #: Fraction bits of the displacement ``D``.
 EDGE_D_FRAC = 8
 #: Extra fraction bits of ``d0`` and ``dd`` (the displacement changes by a small fraction of
@@ -297,10 +304,10 @@ class WindowCoeffs:
     ``clip_top``, ``clip_bottom`` (rows, ``[0, acc_height]``): the time test passes nothing
     in them (all 0 elsewhere). On a configuration with ``edge_ref`` also the window's edge
     reference (:data:`EDGE_NAMES`: ``edge_ref`` 0/1 and each border's displacement ``d0``,
-    ``dd``, signed, in ``[-2**25, 2**25)``): with it the pixels outside the clip are
-    tested against their own view interval instead of passing nothing
-    (:meth:`evcollide.golden.model.Scanner.score`). :meth:`PipelineConfig.check_coeffs`
-    validates them."""
+    ``dd``, signed, in ``[-EDGE_FIELD_MAX, EDGE_FIELD_MAX)`` = ``[-2**25, 2**25)``): with it
+    the pixels outside the clip are tested against their own view interval instead of
+    passing nothing (:meth:`evcollide.golden.model.Scanner.score`).
+    :meth:`PipelineConfig.check_coeffs` validates them."""
 
     a: int = 0
     b: int = 0
@@ -860,16 +867,16 @@ class PipelineConfig:
             if edge["edge_ref"] not in (0, 1):
                 raise ValueError(f"edge_ref must be 0 or 1, not {edge['edge_ref']!r}")
             for n, v in edge.items():
-                if n != "edge_ref" and not -(1 << 25) <= v < 1 << 25:
-                    raise ValueError(f"{n} must be in [-2**25, 2**25), not {v!r}")
+                if n != "edge_ref" and not -EDGE_FIELD_MAX <= v < EDGE_FIELD_MAX:
+                    raise ValueError(f"{n} must be in {_EDGE_RANGE}, not {v!r}")
             # the displacement stays in range all along each border (the RTL's accumulators
             # are as wide as d0): checked at its far end, the line being straight
             for s, n in (("left", self.acc_height), ("right", self.acc_height),
                          ("top", self.acc_width), ("bottom", self.acc_width)):
                 end = edge[f"edge_{s}_d0"] + edge[f"edge_{s}_dd"] * (n - 1)
-                if not -(1 << 25) <= end < 1 << 25:
+                if not -EDGE_FIELD_MAX <= end < EDGE_FIELD_MAX:
                     raise ValueError(f"edge_{s}_d0 + edge_{s}_dd * {n - 1} must be in "
-                                     f"[-2**25, 2**25) (the displacement at the border's far "
+                                     f"{_EDGE_RANGE} (the displacement at the border's far "
                                      f"end), not {end!r}")
         w = coeffs.window_us
         if w and not self.window_min_us <= w <= self.window_us:

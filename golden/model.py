@@ -782,8 +782,8 @@ class Scanner:
         """The time test of pixels outside the clip with the edge reference: with the
         pixel's ``level`` L (:meth:`edge_level`), ``K'_hi = clamp(hi - ((L * d_hi) >> s))``
         and ``K'_lo = clamp(lo - ((L * d_lo) >> s))`` of its count class (``2**s`` =
-        ``EDGE_LEVELS``: levels of ``1 / EDGE_LEVELS``); it passes where testable and ``(tsum << F) > c * K'_hi`` or, two-sided, ``<
-        c * K'_lo``."""
+        ``EDGE_LEVELS``: levels of ``1 / EDGE_LEVELS``); it passes where testable and
+        ``(tsum << F) > c * K'_hi`` or, two-sided, ``< c * K'_lo``."""
         e = test.edge
         level, testable = self.edge_level(e, col, row, shape)
         shift = EDGE_LEVELS.bit_length() - 1

@@ -331,10 +331,10 @@ def edge_slopes(window_us: int, omega_cam, camera: Camera, params: AlgorithmPara
     fields' range with room for ``dd``'s rounding (``n - 1`` steps of at most half a unit),
     so the line the hardware steps along stays in range to the far end
     (``PipelineConfig.check_coeffs``)."""
-    from .config import EDGE_D_FRAC, EDGE_D_SHIFT
+    from .config import EDGE_D_FRAC, EDGE_D_SHIFT, EDGE_FIELD_MAX
     w, h, b = int(camera.width), int(camera.height), int(params.binning)
     scale = float(1 << (EDGE_D_FRAC + EDGE_D_SHIFT))
-    top = (1 << 25) - 1
+    top = EDGE_FIELD_MAX - 1
     out = {}
     for side, ends in edge_depths(window_us, omega_cam, camera, params, warp,
                                   span_at).items():

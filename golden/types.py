@@ -54,7 +54,8 @@ class Imu:
         t = np.asarray(self.t_us, dtype=np.int64)
         g = np.asarray(self.gyro, dtype=np.float64).reshape(-1, 3)
         if t.ndim != 1 or t.shape[0] != g.shape[0]:
-            raise ValueError(f"IMU needs one timestamp per gyro sample, not {t.shape} and {g.shape}")
+            raise ValueError("IMU needs one timestamp per gyro sample, "
+                             f"not {t.shape} and {g.shape}")
         object.__setattr__(self, "t_us", t)
         object.__setattr__(self, "gyro", g)
 

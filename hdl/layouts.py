@@ -20,8 +20,8 @@ Streams (producer -> consumer):
   saturated), ``bank``, ``empty``, and ``mean_fx``/``k_fx`` once the MeanUnit filled them in).
 * ``scan_info`` (MeanUnit and edge FIFO -> Scanner -> status FIFO): the window record as the
   Scanner reads it: with the edge reference ``window_info`` and the window's ``edge`` fields,
-  joined at the Scanner's input; elsewhere ``window_info`` itself. ``status_info`` (status FIFO -> MaskOutput): the
-  part the MaskOutput reads.
+  joined at the Scanner's input; elsewhere ``window_info`` itself. ``status_info`` (status
+  FIFO -> MaskOutput): the part the MaskOutput reads.
 * ``coeffs`` (host -> pipeline): one window's six raw warp coefficients and ``thr_fx``; on a
   configuration with per-window lengths also ``len`` (``window_len``: the window's length in
   microseconds and tau's multiplier for it), which the pipeline forks to the WindowClock; with
@@ -44,11 +44,8 @@ from functools import lru_cache
 from amaranth.hdl import signed, unsigned
 from amaranth.lib import data, enum
 
-from evcollide.golden.config import COEFF_NAMES, EDGE_NAMES, PipelineConfig
+from evcollide.golden.config import COEFF_NAMES, EDGE_FIELD_BITS, EDGE_NAMES, PipelineConfig
 from evcollide.golden.params import FLOOR_COUNTS
-
-#: Width of the edge reference's displacement fields (``edge_*_d0``, ``edge_*_dd``, signed).
-EDGE_FIELD_BITS = 26
 
 __all__ = ["InputKind", "ItemKind", "MaskWordKind", "ScoreMode", "STATUS_WORDS", "Layouts",
            "layouts"]
@@ -176,7 +173,7 @@ class Layouts:
         clip_shape = {"two_sided": unsigned(1), "floor": unsigned(1), "clip_left": unsigned(cw),
                       "clip_right": unsigned(cw), "clip_top": unsigned(ch),
                       "clip_bottom": unsigned(ch),
-                      #: the edge reference: d0 and dd in [-2**25, 2**25) (check_coeffs)
+                      #: the edge reference: d0 and dd in EDGE_FIELD_BITS signed (check_coeffs)
                       **{n: unsigned(1) if n == "edge_ref" else signed(EDGE_FIELD_BITS)
                          for n in EDGE_NAMES}}
         #: The per-window test's fields that travel inside the records (the CLOSE item, the

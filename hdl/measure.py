@@ -335,7 +335,8 @@ def _main(argv=None) -> None:  # pragma: no cover - commands for docs/results.md
                          name=args.block, seed=args.seed, nextpnr_opts=args.opts)
         res = rep["resources"]
         print(json.dumps({"block": args.block, "preset": args.preset, "seed": args.seed,
-                          "opts": args.opts, "bank": args.bank, "mult": args.mult, "fmax_mhz": rep["fmax_mhz"],
+                          "opts": args.opts, "bank": args.bank, "mult": args.mult,
+                          "fmax_mhz": rep["fmax_mhz"],
                           "seconds": rep["seconds"],
                           "cells": {c: res[c] for c in ("LUT4", "TRELLIS_FF", "DP16KD",
                                                           "MULT18X18D") if c in res},

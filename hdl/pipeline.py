@@ -257,9 +257,9 @@ class EventPipeline(wiring.Component):
             # part of the set is its low bits, the edge fields its high ones.
             assert all(lay.coeffs[n].offset == f.offset for n, f in lay.warp_coeffs)
             # The fork writes a three-entry register FIFO (it takes a set a clock) placed with
-            # the coefficient register, which feeds the LUT RAM FIFO: without it the fork's ready (the length FIFO's
-            # level -> coeff_reg's read side) ran on into the LUT RAM FIFO's write side
-            # across the die (95.6 MHz, docs/board.md "Session 19").
+            # the coefficient register, which feeds the LUT RAM FIFO: without it the fork's
+            # ready (the length FIFO's level -> coeff_reg's read side) ran on into the LUT
+            # RAM FIFO's write side across the die (95.6 MHz, docs/board.md "Session 19").
             m.submodules.edge_tail = edge_tail = StreamFIFO(lay.edge, self.EDGE_TAIL_DEPTH)
             m.submodules.edge_fifo = edge_fifo = StreamFIFO(lay.edge, self._edge_depth,
                                                             storage="lutram")

@@ -165,7 +165,10 @@ class Scanner(wiring.Component):
                                          "mean": unsigned(lay.mean_bits),
                                          "thr": data.ArrayLayout(signed(lay.thr_bits),
                                                                  FLOOR_COUNTS + 1),
-                                         "two": 1, "edge_on": 1})
+                                         "two": 1, "edge_on": 1,
+                                         # the displacement lines' start and step per border
+                                         **{f"{f}_{n}": signed(EDGE_FIELD_BITS)
+                                            for n in _SIDES for f in ("d0", "dd")}})
             slots = [Signal(win, name=f"win{n}", reset_less=True) for n in range(2)]
             wtag = Signal()     # the tag of the window being issued
             col_lo, col_end = Signal(cw), Signal(cw)
@@ -176,15 +179,20 @@ class Scanner(wiring.Component):
             if edge:
                 # The edge reference's displacement lines (left, right, top, bottom): ``acc``
                 # holds d0 + dd * a at the next read's place a along each border (its row
-                # for left and right, its column for top and bottom); ``d0_row`` the top and
-                # bottom lines' start for each new row. In [-2**25, 2**25) all along
-                # (check_coeffs), so as wide as the fields.
+                # for left and right, its column for top and bottom), in
+                # [-EDGE_FIELD_MAX, EDGE_FIELD_MAX) all along (check_coeffs), so as wide as
+                # the fields. The window's d0 and dd wait in its slot; ``fresh`` (set at the
+                # start, cleared at the first read) makes the first read take d0 from there,
+                # so the start enables one flip-flop here, not the lines (a davis240 build's
+                # critical path ran from ``scanning`` through the start into their enables:
+                # docs/board.md "Session 20").
                 acc = [Signal(signed(EDGE_FIELD_BITS), name=f"edge_acc_{n}", reset_less=True)
                        for n in _SIDES]
-                dd = [Signal(signed(EDGE_FIELD_BITS), name=f"edge_dd_{n}", reset_less=True)
-                      for n in _SIDES]
-                d0_row = [Signal(signed(EDGE_FIELD_BITS), name=f"edge_d0_{n}",
-                                 reset_less=True) for n in _SIDES[2:]]
+                fresh = Signal()
+                cur = Mux(wtag, slots[1].as_value(), slots[0].as_value())
+                cur = win(cur)
+                line_at = [Mux(fresh, cur[f"d0_{n}"], a) for a, n in zip(acc, _SIDES)]
+                dd = [cur[f"dd_{n}"] for n in _SIDES]
 
         # ---- issue --------------------------------------------------------------------------
         depth = self.EDGE_FIFO_DEPTH if edge else self.FIFO_DEPTH
@@ -221,6 +229,8 @@ class Scanner(wiring.Component):
                          last.eq(Mux(last, P == 1, addr + 1 == P - 1))]
             with m.If(last):
                 m.d.sync += scanning.eq(0)
+            if edge:
+                m.d.sync += fresh.eq(0)
             if test:
                 # (col, row) of ``addr``: like ``last``, a flag keeps the column's wrap a
                 # flip-flop; ``last`` wraps both (the scan ends on the last row's last column).
@@ -230,13 +240,16 @@ class Scanner(wiring.Component):
                                  row.eq(Mux(last, 0, row + 1))]
                     if edge:
                         # a new row: left and right step down their border, top and bottom
-                        # start again at its first column (the start reloads all four)
-                        m.d.sync += [acc[0].eq(acc[0] + dd[0]), acc[1].eq(acc[1] + dd[1]),
-                                     acc[2].eq(d0_row[0]), acc[3].eq(d0_row[1])]
+                        # start again at its first column
+                        m.d.sync += [acc[0].eq(line_at[0] + dd[0]),
+                                     acc[1].eq(line_at[1] + dd[1]),
+                                     acc[2].eq(cur.d0_top), acc[3].eq(cur.d0_bottom)]
                 with m.Else():
                     m.d.sync += [col.eq(col + 1), col_last.eq(col + 1 == W - 1)]
                     if edge:
-                        m.d.sync += [acc[2].eq(acc[2] + dd[2]), acc[3].eq(acc[3] + dd[3])]
+                        m.d.sync += [acc[0].eq(line_at[0]), acc[1].eq(line_at[1]),
+                                     acc[2].eq(line_at[2] + dd[2]),
+                                     acc[3].eq(line_at[3] + dd[3])]
 
         # ---- window start: on an idle clock, or on the clock of the last issue (no bubble) ---
         # (issue & last, written from the flip-flops: one LUT)
@@ -272,9 +285,7 @@ class Scanner(wiring.Component):
                     row_lo.eq(ip.clip_top), row_end.eq(cfg.acc_height - ip.clip_bottom),
                 ]
                 if edge:
-                    m.d.sync += [a.eq(ip[f"edge_{n}_d0"]) for a, n in zip(acc, _SIDES)]
-                    m.d.sync += [d.eq(ip[f"edge_{n}_dd"]) for d, n in zip(dd, _SIDES)]
-                    m.d.sync += [d.eq(ip[f"edge_{n}_d0"]) for d, n in zip(d0_row, _SIDES[2:])]
+                    m.d.sync += fresh.eq(1)
         out_xfer = self.o_stream.valid & self.o_stream.ready
         reserved_next = reserved + issue.as_unsigned() - out_xfer.as_unsigned()
         m.d.sync += [reserved.eq(reserved_next), room.eq(reserved_next < depth)]
@@ -312,7 +323,9 @@ class Scanner(wiring.Component):
                 values = {"mode": self.score, "cmin": self.count_min, "mean": ip.mean_fx,
                           **{f"thr[{c}]": ip.edge_thr[c] for c in range(FLOOR_COUNTS)},
                           f"thr[{FLOOR_COUNTS}]": ip.thr_fx,
-                          "two": ip.two_sided, "edge_on": ip.edge_ref}
+                          "two": ip.two_sided, "edge_on": ip.edge_ref,
+                          **{f"{f}_{n}": ip[f"edge_{n}_{f}"]
+                             for n in _SIDES for f in ("d0", "dd")}}
             for n, slot in enumerate(slots):
                 with m.If((wtag != n) & drained):
                     m.d.sync += [_member(slot, f).eq(v) for f, v in values.items()]
@@ -324,7 +337,7 @@ class Scanner(wiring.Component):
             # its cell is read: registered steps beside the read line, which is as long as
             # they are, so they arrive with the cell (the module docstring, "The edge
             # reference").
-            e_level, e_testable = self._edge_level(m, col, row, acc)
+            e_level, e_testable = self._edge_level(m, col, row, line_at)
             for n in range(line_len - self._edge_level_stages()):   # (a longer bank line)
                 lv, ts = Signal(len(e_level), reset_less=True), Signal(reset_less=True)
                 m.d.sync += [lv.eq(e_level), ts.eq(e_testable)]
@@ -492,32 +505,43 @@ class Scanner(wiring.Component):
         leaves = [Signal(name=f"edge_leaves_{n}", reset_less=True) for n in _SIDES]
         allow = [Signal(name=f"edge_allow_{n}", reset_less=True) for n in _SIDES]
         rem = [Signal(rem_shape, name=f"edge_rem0_{n}", reset_less=True) for n in _SIDES]
-        # the divisor's multiples 1 .. 2**r - 1 (2 D and, at radix 4, 6 D)
+        # the divisor's odd multiples j 2 D (2 D and, at radix 4, 6 D) travel with the
+        # division; the even ones are their shifts (multiple(j), below)
         mult_shape = unsigned(d_bits + r)
-        div = [[Signal(mult_shape, name=f"edge_{j}x2D0_{n}", reset_less=True)
-                for j in range(1, 1 << r)] for n in _SIDES]
+        odd = [j for j in range(1, 1 << r) if j & 1]
+        div = [{j: Signal(mult_shape, name=f"edge_{j}x2D0_{n}", reset_less=True) for j in odd}
+               for n in _SIDES]
+
+        def multiple(carried, j):
+            """``j 2 D`` from the carried odd multiples: ``(j >> t) 2 D << t``."""
+            t = (j & -j).bit_length() - 1
+            return carried[j >> t] << t
         for k in range(4):
             d, n = e_d[k], e_n[k]
             use = (d > 0) & (n < (d << 1)) & (n >= d)
             m.d.sync += [leaves[k].eq((d > 0) & (n < (d << 1))), allow[k].eq(n >= d),
                          rem[k].eq(Mux(use, ((n - d) << s) + d, 0))]
-            m.d.sync += [div[k][j - 1].eq(Mux(use, (d << 1) * j, 0))
-                         for j in range(1, 1 << r)]
+            # j 2 D by shifts and adds (a product by a constant would become a DSP,
+            # combinational and placed far off: docs/board.md "Session 19")
+            m.d.sync += [div[k][j].eq(Mux(use, sum(d << (1 + i) for i in range(r)
+                                                   if j >> i & 1), 0))
+                         for j in odd]
         # the division's steps, most significant digit first: the remainder less each
         # multiple at the digit's place side by side; the digit is the largest that leaves it
         # non-negative (the differences' signs are a thermometer code)
         quo = [Const(0, lv_shape)] * 4
+        half = levels // 2
         for step, g in enumerate(reversed(range(digits)), start=1):
             place = g * r
             width = min(r, s - place)
             n_rem = [Signal(rem_shape, name=f"edge_rem{step}_{n}", reset_less=True)
                      for n in _SIDES]
-            n_div = [[Signal(mult_shape, name=f"edge_{j}x2D{step}_{n}", reset_less=True)
-                      for j in range(1, 1 << r)] for n in _SIDES]
+            n_div = [{j: Signal(mult_shape, name=f"edge_{j}x2D{step}_{n}", reset_less=True)
+                      for j in odd} for n in _SIDES]
             n_quo = [Signal(lv_shape, name=f"edge_q{step}_{n}", reset_less=True)
                      for n in _SIDES]
             for k in range(4):
-                diff = [rem[k] - (div[k][j - 1] << place) for j in range(1, 1 << width)]
+                diff = [rem[k] - (multiple(div[k], j) << place) for j in range(1, 1 << width)]
                 fits = [~dj[-1] for dj in diff]                   # non-negative
                 digit = Signal(range(1 << width), name=f"edge_digit{step}_{_SIDES[k]}")
                 m.d.comb += digit.eq(sum(f.as_unsigned() for f in fits))
@@ -526,21 +550,35 @@ class Scanner(wiring.Component):
                     new_rem = Mux(fits[j - 1], diff[j - 1][:rem_shape.width], new_rem)
                 m.d.sync += [n_rem[k].eq(new_rem),
                              n_quo[k].eq(quo[k] | (digit << place)),
-                             *[a.eq(b_) for a, b_ in zip(n_div[k], div[k])]]
+                             *[n_div[k][j].eq(div[k][j]) for j in odd]]
+                if place == 0:
+                    # the last digit: the border's level L/2 - q (0 where it is not left
+                    # or not testable) chosen among the candidates L/2 - quo - j, formed
+                    # beside the differences, so no subtractor follows the digit
+                    lv = Const(0, lv_shape)
+                    for j in range(1 << width):
+                        cand = (half - quo[k] - j)[:lv_shape.width]
+                        lv = cand if j == 0 else Mux(fits[j - 1], cand, lv)
+                    m.d.sync += n_quo[k].eq(Mux(leaves[k] & allow[k], lv, 0))
             rem, div, quo = n_rem, n_div, n_quo
             # leaves and allow travel with the division
             n_leaves = [Signal(name=f"edge_leaves{step}_{n}", reset_less=True) for n in _SIDES]
             n_allow = [Signal(name=f"edge_allow{step}_{n}", reset_less=True) for n in _SIDES]
             m.d.sync += [a.eq(b_) for a, b_ in zip(n_leaves + n_allow, leaves + allow)]
             leaves, allow = n_leaves, n_allow
-        # last step: over the borders, the largest level L/2 - q of the borders left
+        # last step: over the borders, the largest level (the last division step left each
+        # border's level in ``quo``): the six pairwise compares side by side, then the first
+        # border whose level none exceeds (two compares and two selects in series had made
+        # a davis240 build's critical path, docs/board.md "Session 20")
         level = Signal(lv_shape, name="edge_level", reset_less=True)
         testable = Signal(name="edge_testable", reset_less=True)
-        half = levels // 2
-        lv = [Mux(leaves[k] & allow[k], half - quo[k], 0) for k in range(4)]
-        hi01 = Mux(lv[0] > lv[1], lv[0], lv[1])
-        hi23 = Mux(lv[2] > lv[3], lv[2], lv[3])
-        m.d.sync += [level.eq(Mux(hi01 > hi23, hi01, hi23)),
+        lv = quo
+        ge = {(a, b): lv[a] >= lv[b] for a in range(4) for b in range(a + 1, 4)}
+        first = [ge[0, 1] & ge[0, 2] & ge[0, 3],
+                 ~ge[0, 1] & ge[1, 2] & ge[1, 3],
+                 ~ge[0, 2] & ~ge[1, 2] & ge[2, 3]]
+        m.d.sync += [level.eq(Mux(first[0], lv[0], Mux(first[1], lv[1],
+                                                      Mux(first[2], lv[2], lv[3])))),
                      testable.eq(~Cat(*(leaves[k] & ~allow[k] for k in range(4))).any())]
         return level, testable
 

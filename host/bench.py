@@ -21,7 +21,8 @@ def run_bench(args) -> int:
     for m in cl["masks"]:
         print(f"  {m['pixels']:6d} px: fast {m['fast_ms']:8.2f} ms, sklearn {m['sklearn_ms']:8.1f}"
               f" ms, speed-up {m['speedup']:6.1f}x")
-    print(f"  cluster_speedup_vs_sklearn (masks >= 10k px): {cl['cluster_speedup_vs_sklearn']:.1f}x")
+    print("  cluster_speedup_vs_sklearn (masks >= 10k px): "
+          f"{cl['cluster_speedup_vs_sklearn']:.1f}x")
     try:
         from evcollide.host.bench_golden import bench_golden
     except ImportError:

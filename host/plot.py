@@ -1,5 +1,6 @@
 """Four-phase pictures of a window, after figure 5.1 of the dissertation: the events as they
-came, the warped count image, the thresholded pixels, and the mask after the 4x4 morphology with the boxes."""
+came, the warped count image, the thresholded pixels, and the mask after the 4x4 morphology
+with the boxes."""
 
 from __future__ import annotations
 

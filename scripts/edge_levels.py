@@ -7,10 +7,10 @@ the presets by default) is taken apart pixel by pixel over the strip that leaves
 ``D`` from the host's line along each border (:func:`~evcollide.golden.reference.edge_slopes`,
 as the Scanner steps it: the depth reached at ``EDGE_SPAN_AT`` of the window, scaled) and, for
 comparison, with the line through the depth reached at the window's end, and with that depth
-exact at every place along the border (each border pixel warped). Printed per rate: the strip's size, the mean and 95th
-percentile of ``|u - u_float|``, the share of strip pixels whose level (``u`` rounded down to
-sixteenths) equals the float's, the share within one, and the pixels whose testability
-(``u >= 1/2``) differs.
+exact at every place along the border (each border pixel warped). Printed per rate: the
+strip's size, the mean and 95th percentile of ``|u - u_float|``, the share of strip pixels whose
+level (``u`` rounded down to sixteenths) equals the float's, the share within one, and the pixels
+whose testability (``u >= 1/2``) differs.
 
     python scripts/edge_levels.py [--rate 2,-3,1 --rate 0,6.5,0 ...] [--window-us 20000]
 

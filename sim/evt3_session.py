@@ -222,8 +222,8 @@ class Evt3Session(RtlSession):
         end at the configuration's window length; on a configuration with per-window lengths
         the set's own length, ``config.window_of``, places the window's end and the next
         window's start, so ``coeffs_for`` must not depend on ``t_end_us`` there);
-        ``max_windows``: stop after that many. RuntimeError if the RTL does not finish a window within
-        ``max_cycles`` clocks."""
+        ``max_windows``: stop after that many. RuntimeError if the RTL does not finish a window
+        within ``max_cycles`` clocks."""
         self.reset()
         cfg = self.config
         W = int(cfg.window_us)

@@ -32,8 +32,8 @@ def make_window(rng, k_fx, ties=True):
 def run_scanner(windows, mode, count_min, snk=None, cfg=CFG, extra=None,
                 src=Pacing(0.3, 10, 1)):
     """``windows``: list of (k_fx, count, tsum, empty); ``extra``: per window, more record
-    fields (the time test's); ``src``: the records' pacing. A Python model of the bank answers the scan port with
-    BANK_LATENCY clocks of delay and clears behind the read."""
+    fields (the time test's); ``src``: the records' pacing. A Python model of the bank answers
+    the scan port with BANK_LATENCY clocks of delay and clears behind the read."""
     CFG = cfg
     dut = Scanner(CFG)
     lay = layouts(CFG)
