@@ -99,6 +99,10 @@ class AlgorithmParams:
       of 100 or 120 Hz light before it, within the tolerance (a room lit by flickering lamps:
       :class:`evcollide.host.flicker.FlickerFilter`); host-side, no part of the golden model or
       the RTL.
+    - ``track_split``: the host splits a cluster that holds the predicted centres of two or
+      more tracks moving apart (objects that touch or cross; :mod:`evcollide.host.tracks`);
+      host-side, after the clustering and before the flicker lock, for every engine: no part
+      of the golden model or the RTL.
     - ``moving_window_us``: ``None`` (one mode) or the window length of the *rotating* mode
       (ego-motion modes): the host decides each window's mode as it starts, from the
       IMU's mean rate over the ``motion_lookback_us`` before it (causal): from
@@ -156,6 +160,7 @@ class AlgorithmParams:
     warp_reference: str = "start"
     flicker_lock: float | None = None
     flicker_filter_us: int | None = None
+    track_split: bool = False
     moving_window_us: int | None = None
     moving_threshold_cap: float | None = None
     moving_erode_rank: int | None = None
@@ -380,17 +385,21 @@ PROFILES: dict[str, AlgorithmParams] = {
 # in the hardware": 85.1 -> 90.6 % detection area on the acceptance seeds). The float
 # reference, the golden model and the RTL run it; its davis240 board build meets 100 MHz
 # since the Scanner's window slots (docs/board.md, "Session 14").
+# Since session 21 the host also splits merged clusters between tracks (``track_split``:
+# docs/evaluation.md, "Tracks": 74.9 -> 78.7 % each object on the acceptance seeds, detection
+# area unchanged); the masks, and so the golden model and the RTL, are the same.
 PROFILES["default"] = PROFILES["modes"].replace(moving_two_sided=True, moving_floor_z=1.0,
-                                                moving_clip_view=True)
-# Its name in session 13: the commands recorded with ``--profile strict`` run the default.
-PROFILES["strict"] = PROFILES["default"]
+                                                moving_clip_view=True, track_split=True)
+# Its name in session 13 and the default of sessions 14-20: without the tracks. The commands
+# recorded with ``--profile strict``, or without ``--profile`` in sessions 14-20, run it.
+PROFILES["strict"] = PROFILES["default"].replace(track_split=False)
 # Session 17: the default with the edge reference in its rotating windows (the strip outside
 # the view clip tested against each pixel's own view interval; docs/evaluation.md, "The edge
 # reference": 90.6 -> 92.4 % detection area on the acceptance seeds). The float reference,
 # the golden model and (since session 18) the RTL run it; it is not the default because its
 # fixed-point form agrees with the float window by window less than issue 4 asks (92.9 % of
 # identical detections at 10 rad/s against 95 %, docs/fixed-point.md).
-PROFILES["edge"] = PROFILES["default"].replace(moving_edge_ref=True)
+PROFILES["edge"] = PROFILES["strict"].replace(moving_edge_ref=True)
 
 
 def profile(name: str, **overrides) -> AlgorithmParams:

@@ -172,6 +172,10 @@ def compare_engines(recording: Recording, camera: Camera, omega_source: OmegaSou
     cfg = RunConfig(params=params, warp=warp, engine="float", cluster_method=cluster_method,
                     max_windows=windows)
     rows = []
+    splitter = None
+    if params.track_split:   # the golden masks' detections tracked as run() tracks the float's
+        from evcollide.host.tracks import TrackSplitter
+        splitter = TrackSplitter.for_params(params, cluster_method)
     for fo in run(recording, camera, omega_source, cfg, keep_events=True):
         ev, om = fo.raw_events, np.asarray(fo.omega, dtype=np.float64)
         win = Window(fo.index, fo.t_start_us, fo.t_end_us, ev)
@@ -183,6 +187,8 @@ def compare_engines(recording: Recording, camera: Camera, omega_source: OmegaSou
         go.detections = cluster_mask(go.mask, eps=params.eps, min_samples=params.min_samples,
                                      min_extent=params.min_extent, method=cluster_method,
                                      scale=params.binning)
+        if splitter is not None:
+            go.detections = splitter.split(go.mask, go.detections, fo.t_start_us, fo.t_end_us)
         wa = _warp_agreement(engine, ev, fo.t_start_us, om, camera, warp)
         if wa["golden_in_frame"] != go.events_in_frame:
             raise RuntimeError(f"window {fo.index}: the WarpUnit kept {wa['golden_in_frame']} "

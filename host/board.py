@@ -530,7 +530,11 @@ class BoardSession:
 
     def _worker(self, work, failure) -> None:
         from evcollide.host.cluster import cluster_mask
+        from evcollide.host.tracks import TrackSplitter
         cfg, p = self.config, self.params
+        # one worker, windows in order: the tracks see them as detect's run does
+        splitter = (TrackSplitter(p.eps, p.min_samples, p.min_extent, self.cluster_method,
+                                  cfg.binning) if p.track_split else None)
         while True:
             win = work.get()
             if win is None:
@@ -540,6 +544,11 @@ class BoardSession:
                 dets = cluster_mask(mask, eps=p.eps, min_samples=p.min_samples,
                                     min_extent=p.min_extent, method=self.cluster_method,
                                     scale=cfg.binning)
+                if splitter is not None:
+                    t0 = self._starts.get(win.index, self.assembler.origin
+                                          + win.index * cfg.window_us)
+                    length = self._lengths.get(win.index, cfg.window_us)
+                    dets = splitter.split(mask, dets, t0, t0 + length)
                 self._deliver(win, dets)
             except BaseException as e:  # reported by the receiver thread
                 failure.append(e)

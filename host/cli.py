@@ -159,6 +159,10 @@ def _add_algorithm_options(p: argparse.ArgumentParser, support_auto: bool = True
                         "periods of 100 / 120 Hz light before them, within US microseconds (a "
                         "room lit by flickering lamps; the default profile's 500); none keeps "
                         "them")
+    g.add_argument("--track-split", action=argparse.BooleanOptionalAction, default=None,
+                   help="split a cluster that holds the predicted centres of two tracks "
+                        "moving apart (objects that touch or cross; host side, every engine; "
+                        "the default profile: on, the others: off)")
     g.add_argument("--engine", default="float", help="float, golden or rtl")
     g.add_argument("--cluster", default="fast",
                    help="fast (exact DBSCAN fast path), sklearn, optics, meanshift or kmeans")
@@ -274,6 +278,8 @@ def _params(args):
         if text is not None:
             v = _number_or_none(option, text, ok, what)
             params = params.replace(**{field: None if v is None else kind(v)})
+    if getattr(args, "track_split", None) is not None:
+        params = params.replace(track_split=bool(args.track_split))
     ref = getattr(args, "warp_reference", None)
     if ref is not None:
         if ref not in WARP_REFERENCES:

@@ -179,13 +179,19 @@ def make_engine(name: str, params: AlgorithmParams, camera: Camera, warp: str):
 
 
 def _clustered(out: WindowOutput, params: AlgorithmParams, cfg: RunConfig,
-               events: np.ndarray | None = None) -> WindowOutput:
-    """``out`` with its detections: the clusters of its mask, less those on a flicker source
-    when ``params.flicker_lock`` is set and the window's ``events`` are at hand (their count
-    in ``out.extra["flicker_dropped"]``)."""
+               events: np.ndarray | None = None, splitter=None) -> WindowOutput:
+    """``out`` with its detections: the clusters of its mask, split between tracks by
+    ``splitter`` (a TrackSplitter) when given, less those on a flicker source when
+    ``params.flicker_lock`` is set and the window's ``events`` are at hand (their count in
+    ``out.extra["flicker_dropped"]``)."""
     out.detections = cluster_mask(out.mask, eps=params.eps, min_samples=params.min_samples,
                                   min_extent=params.min_extent, method=cfg.cluster_method,
                                   scale=params.binning)
+    if splitter is not None:
+        before = splitter.splits
+        out.detections = splitter.split(out.mask, out.detections, out.t_start_us,
+                                        out.t_end_us)
+        out.extra["track_splits"] = splitter.splits - before
     if params.flicker_lock is not None and events is not None and out.detections:
         from evcollide.host.flicker import drop_flicker
         out.detections, dropped = drop_flicker(out.detections, events, params.flicker_lock)
@@ -205,6 +211,10 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
         raise InputError.option("--warp", "pinhole needs the camera intrinsics: give --calib "
                                 "FILE or --intrinsics fx,fy,cx,cy, or --warp seed|none")
     engine = make_engine(cfg.engine, params, camera, cfg.warp)
+    splitter = None
+    if params.track_split:   # a fresh splitter per run (host.tracks)
+        from evcollide.host.tracks import TrackSplitter
+        splitter = TrackSplitter.for_params(params, cfg.cluster_method)
     stats = stats if stats is not None else WindowStats()
     filt = cfg.event_filter
     # the profile's flicker filter alone does not keep the RTL from the file's own words (the
@@ -220,7 +230,7 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
         for out in engine.run_words(rec.words(), omega.camera_omega,
                                     max_windows=cfg.max_windows, keep_events=keep_events,
                                     stats=stats):
-            yield _clustered(out, params, cfg)
+            yield _clustered(out, params, cfg, splitter=splitter)
         return
     src = chunks if chunks is not None else rec.chunks()
     src = frame_checked(src, camera.width, camera.height, rec.where)
@@ -265,7 +275,7 @@ def run(rec: Recording, camera: Camera, omega: OmegaSource, cfg: RunConfig,
                                  params=params.for_mode(moving))
             out.extra["mode"] = "rotating" if moving else "still"
         out.omega = om
-        _clustered(out, params, cfg, raw_events)
+        _clustered(out, params, cfg, raw_events, splitter)
         if cfg.event_filter is not None:
             out.extra["filtered_out"] = int(raw_events.shape[0]) - int(win.events.shape[0])
         if keep_events:

@@ -25,6 +25,7 @@ from evcollide.host.build import board_config
 from evcollide.host.cluster import cluster_mask
 from evcollide.host.coeffs import CoeffSource
 from evcollide.host.errors import InputError
+from evcollide.host.tracks import TrackSplitter
 
 
 def write_raw(path, words, width, height):
@@ -88,6 +89,8 @@ def test_run_against_simulated_board(tmp_path):
     assert s["link_errors"] == 0 and s["framing_errors"] == 0
     assert s["board"]["words_lost"] == 0 and s["board"]["rx_errors"] == 0
     assert s["t_origin_us"] == int(ev["t"][0])
+    assert params.track_split   # the default profile's tracks, as detect runs them
+    tracks = TrackSplitter.for_params(params)
     for g, w in zip(gold, doc["windows"]):
         got = np.load(tmp_path / "m" / f"window_{g.index:05d}.npz")["mask"]
         assert np.array_equal(got, g.mask), \
@@ -95,6 +98,8 @@ def test_run_against_simulated_board(tmp_path):
         assert w["events"] == g.status.events_in and not w["truncated"]
         dets = cluster_mask(g.mask, eps=params.eps, min_samples=params.min_samples,
                             min_extent=params.min_extent)
+        t0 = s["t_origin_us"] + g.index * 2000
+        dets = tracks.split(g.mask, dets, t0, t0 + 2000)
         want = [{"center": list(d.center), "bbox": list(d.bbox), "pixels": d.pixels}
                 for d in dets]
         assert w["detections"] == want, f"window {g.index}: detections differ"

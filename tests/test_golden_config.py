@@ -238,7 +238,11 @@ def test_per_window_lengths_scale_tau_and_split_the_stream():
 def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration():
     from evcollide.golden.params import PROFILES, profile
     p = profile("default")
-    assert PROFILES["strict"] is PROFILES["default"]    # its name in session 13
+    # its name in session 13, the default of sessions 14-20: the default without the host's
+    # tracks (the same masks, the same hardware configuration)
+    assert PROFILES["strict"] == p.replace(track_split=False)
+    assert PipelineConfig.from_params(PROFILES["strict"], (240, 180)) == \
+        PipelineConfig.from_params(p, (240, 180))
     assert p.has_modes and p.window_lengths == (20_000, 50_000)
     still, rot = p.for_mode(False), p.for_mode(True)
     assert not still.has_modes and not rot.has_modes
@@ -256,7 +260,8 @@ def test_modes_profile_splits_into_its_two_modes_and_one_hardware_configuration(
     modes = profile("modes")
     m_rot = modes.for_mode(True)
     assert (m_rot.two_sided, m_rot.floor_z, m_rot.clip_view) == (False, 0.0, False)
-    assert p.replace(moving_two_sided=False, moving_floor_z=0.0, moving_clip_view=False) == modes
+    assert p.replace(moving_two_sided=False, moving_floor_z=0.0, moving_clip_view=False,
+                     track_split=False) == modes
     assert not PipelineConfig.from_params(modes, (240, 180)).per_window_test
     cfg = PipelineConfig.from_params(p, (240, 180))
     assert cfg.per_window_test and cfg.floor_z == 1.0
