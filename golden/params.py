@@ -386,7 +386,7 @@ PROFILES: dict[str, AlgorithmParams] = {
 # reference, the golden model and the RTL run it; its davis240 board build meets 100 MHz
 # since the Scanner's window slots (docs/board.md, "Session 14").
 # Since session 21 the host also splits merged clusters between tracks (``track_split``:
-# docs/evaluation.md, "Tracks": 74.9 -> 78.7 % each object on the acceptance seeds, detection
+# docs/evaluation.md, "Tracks": 74.9 -> 80.0 % each object on the acceptance seeds, detection
 # area unchanged); the masks, and so the golden model and the RTL, are the same.
 PROFILES["default"] = PROFILES["modes"].replace(moving_two_sided=True, moving_floor_z=1.0,
                                                 moving_clip_view=True, track_split=True)

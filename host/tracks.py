@@ -1,4 +1,5 @@
-"""Track-assisted splitting of merged clusters (host side, every engine; off unless asked).
+"""Track-assisted splitting of merged clusters (host side, every engine; the default profile's
+``track_split``).
 
 A mask clustered with DBSCAN gives one cluster where two objects come within ``eps`` of each
 other or cross paths, however good the mask is (docs/evaluation.md, "Each object with the
@@ -12,19 +13,21 @@ other, divides the cluster's pixels between them. The rule, exactly:
    within the gate ``max(eps, half the track's box diagonal)``. A matched track takes the
    detection's centre, box and time (the window's middle) and the velocity ``(centre - old
    centre) / dt``; its age grows by one. An unmatched detection starts a track of age 1 with
-   velocity 0; an unmatched track is dropped.
+   velocity 0; an unmatched track is dropped. A detection that is a part of a split (step 3)
+   keeps its track's velocity: its centre is pulled towards the other parts.
 2. **Prediction.** A track's centre at the current window's middle: ``centre + velocity *
    (t_mid - t_track)``.
-3. **Split.** For each cluster of the current mask (clustered as the run clusters it, full
-   resolution coordinates ``row * b``, ``col * b``), the candidates are the tracks of age >= 2
-   whose predicted centre lies in the cluster's box grown by ``eps``. Two candidates are
-   *distinct* when their velocities differ by at least ``min_rel_px_s`` px/s (parts of one
-   object move together: an object that a window's mask broke in two stays one). When two or
-   more distinct candidates remain (the first of each group of candidates that move together,
-   oldest first), the cluster's pixels go to the nearest of their centres, then two Lloyd
-   steps (each centre to the mean of its pixels, pixels reassigned). Each part becomes a
-   detection by the published rule (box, ``min_extent`` filter, centre); the split stands
-   when two or more parts pass the filter, otherwise the cluster stays whole.
+3. **Split.** For each cluster of the current mask (clustered as the run clusters it; a
+   binned pixel stands at its block's centre ``row * b + (b - 1) / 2``), the candidates are
+   the tracks of age >= 2 whose predicted centre lies in the cluster's box grown by ``eps``.
+   Two candidates are *distinct* when their velocities differ by at least ``min_rel_px_s``
+   px/s (parts of one object move together: an object that a window's mask broke in two
+   stays one). When two or more distinct candidates remain (the first of each group of
+   candidates that move together, oldest first), the cluster's pixels go to the nearest of
+   their centres, then two Lloyd steps (each centre to the mean of its pixels, pixels
+   reassigned). Each part becomes a detection by the published rule (box, ``min_extent``
+   filter, centre); the split stands when two or more parts pass the filter, otherwise the
+   cluster stays whole.
 
 Detections come out in the order of their first pixel in raster order, as
 :func:`evcollide.host.cluster.cluster_mask` orders them. A window without tracks, or whose
@@ -167,9 +170,11 @@ class TrackSplitter:
             return None
         centres = pred[cand].astype(np.float64).copy()
         pts = np.column_stack([r, c])
-        for _ in range(3):
+        for step in range(3):   # the nearest predicted centre, then two Lloyd steps
             d2 = ((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
             assign = np.argmin(d2, axis=1)
+            if step == 2:
+                break
             for k in range(len(cand)):
                 sel = assign == k
                 if sel.any():
