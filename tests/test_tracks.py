@@ -129,3 +129,36 @@ def test_profiles():
     assert not profile("default", track_split=False).track_split
     with pytest.raises(ValueError):
         TrackSplitter(20.0, min_rel_px_s=-1)
+
+
+def test_track_split_option():
+    import argparse
+
+    from evcollide.host.cli import _add_algorithm_options, _params
+    ap = argparse.ArgumentParser()
+    _add_algorithm_options(ap)
+    assert _params(ap.parse_args([])).track_split
+    assert not _params(ap.parse_args(["--no-track-split"])).track_split
+    assert not _params(ap.parse_args(["--profile", "dissertation"])).track_split
+    assert _params(ap.parse_args(["--profile", "dissertation", "--track-split"])).track_split
+
+
+def test_pipeline_runs_the_tracks():
+    """host.pipeline.run on a preset whose objects touch: the default splits what DBSCAN
+    joins (each window counts its splits), `strict` (the default without the tracks) gives
+    the clusters alone, on the same masks."""
+    from evcollide.host.adaptive import profile_quantum_us
+    from evcollide.host.pipeline import OmegaSource, RunConfig, run
+    from evcollide.host.scenarios import make_scene
+    rec = make_scene("dynamic_object_4", seed=1000, duration_s=0.6)
+    cam = rec.camera()
+    outs = {}
+    for name in ("default", "strict"):
+        params = PROFILES[name]
+        omega = OmegaSource(cam, imu=rec.imu(), window_us=profile_quantum_us(params))
+        outs[name] = list(run(rec, cam, omega, RunConfig(params=params)))
+    on, off = outs["default"], outs["strict"]
+    assert [np.array_equal(a.mask, b.mask) for a, b in zip(on, off)] == [True] * len(on)
+    assert sum(o.extra["track_splits"] for o in on) > 0
+    assert sum(len(o.detections) for o in on) > sum(len(o.detections) for o in off)
+    assert all("track_splits" not in o.extra for o in off)
