@@ -274,11 +274,17 @@ def cluster_labels(mask: np.ndarray, eps: float = 50.0, min_samples: int = 2,
     return _relabel_first(lab.astype(np.int64))
 
 
-def _detections(rmin, cmin, rmax, cmax, pixels, scale: int, min_extent: int):
+def _boxes(rmin, cmin, rmax, cmax, scale: int, min_extent: int):
+    """Full-resolution boxes ``r0, c0, r1, c1`` of clusters' binned extremes (each binned
+    pixel covers its ``scale x scale`` block) and which of them pass the extent filter."""
     s = int(scale)
     r0, c0 = rmin * s, cmin * s
     r1, c1 = rmax * s + (s - 1), cmax * s + (s - 1)
-    keep = ((r1 - r0) > min_extent) & ((c1 - c0) > min_extent)
+    return r0, c0, r1, c1, ((r1 - r0) > min_extent) & ((c1 - c0) > min_extent)
+
+
+def _detections(rmin, cmin, rmax, cmax, pixels, scale: int, min_extent: int):
+    r0, c0, r1, c1, keep = _boxes(rmin, cmin, rmax, cmax, scale, min_extent)
     out = []
     for i in np.flatnonzero(keep):  # one iteration per kept cluster, not per pixel
         out.append(Detection(
@@ -303,6 +309,18 @@ def _group(labels, keys_min, keys_max, weights):
     maxs = [np.maximum.reduceat(k[keep][order], starts) for k in keys_max]
     sums = np.add.reduceat(weights[keep][order], starts)
     return mins, maxs, sums
+
+
+def detection_labels(mask: np.ndarray, labels: np.ndarray, scale: int = 1,
+                     min_extent: int = 5) -> np.ndarray:
+    """The cluster label of each detection that :func:`cluster_mask` gives for the clustering
+    ``labels`` of ``mask`` (:func:`cluster_labels`, same method, ``eps`` and ``scale``), in
+    the detections' order."""
+    rr, cc = np.nonzero(np.asarray(mask))
+    (rmin, cmin), (rmax, cmax), _ = _group(labels, [rr, cc], [rr, cc],
+                                           np.ones(rr.size, dtype=np.int64))
+    keep = _boxes(rmin, cmin, rmax, cmax, int(scale), int(min_extent))[4]
+    return np.unique(labels[labels >= 0])[keep]
 
 
 def cluster_mask(mask: np.ndarray, eps: float = 50.0, min_samples: int = 2,

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from evcollide.host.cluster import Detection, cluster_labels
+from evcollide.host.cluster import Detection, _detections, cluster_labels, detection_labels
 
 __all__ = ["TrackSplitter"]
 
@@ -52,19 +52,6 @@ class _Track:
     t_us: float             # the window's middle when last seen
     half_diag: float
     age: int
-
-
-def _detection(rows: np.ndarray, cols: np.ndarray, scale: int, min_extent: int,
-               count: int) -> Detection | None:
-    """The published rule on one part's binned pixel coordinates (box of whole blocks,
-    extents > ``min_extent``, centre ``min + (max - min) // 2``)."""
-    s = int(scale)
-    r0, c0 = int(rows.min()) * s, int(cols.min()) * s
-    r1, c1 = int(rows.max()) * s + s - 1, int(cols.max()) * s + s - 1
-    if not (r1 - r0 > min_extent and c1 - c0 > min_extent):
-        return None
-    return Detection(center=(r0 + (r1 - r0) // 2, c0 + (c1 - c0) // 2),
-                     bbox=(r0, c0, r1, c1), pixels=int(count))
 
 
 class TrackSplitter:
@@ -84,9 +71,8 @@ class TrackSplitter:
         self.min_rel = float(min_rel_px_s) * 1e-6    # px per microsecond
         self.tracks: list[_Track] = []
         self._parts_of_splits: set[int] = set()
-        #: clusters split so far and the parts they gave
+        #: clusters split so far
         self.splits = 0
-        self.parts = 0
 
     @classmethod
     def for_params(cls, params, method: str = "fast") -> "TrackSplitter":
@@ -118,79 +104,76 @@ class TrackSplitter:
         out = list(detections)
         eligible = [i for i, tr in enumerate(self.tracks) if tr.age >= 2]
         if len(eligible) >= 2 and detections:
-            out = self._split_clusters(np.asarray(mask), pred, eligible) or out
+            out = self._split_clusters(np.asarray(mask), out, pred, eligible) or out
         self._update(out, pred, t_mid)
         return out
 
-    def _split_clusters(self, mask: np.ndarray, pred: np.ndarray,
+    def _candidates(self, d: Detection, pred: np.ndarray, eligible: list[int]) -> list[int]:
+        """The distinct candidates of the cluster of detection ``d``: its box spans the
+        centres of its binned pixels' blocks, ``(b - 1) / 2`` inside it, grown by ``eps``."""
+        h = (self.scale - 1) / 2.0
+        r0, c0, r1, c1 = d.bbox
+        lo_r, hi_r = r0 + h - self.eps, r1 - h + self.eps
+        lo_c, hi_c = c0 + h - self.eps, c1 - h + self.eps
+        cand = [i for i in eligible
+                if lo_r <= pred[i, 0] <= hi_r and lo_c <= pred[i, 1] <= hi_c]
+        return self._distinct(cand) if len(cand) >= 2 else cand
+
+    def _split_clusters(self, mask: np.ndarray, dets: list[Detection], pred: np.ndarray,
                         eligible: list[int]) -> list[Detection] | None:
-        labels = cluster_labels(mask, self.eps, self.min_samples, self.method, self.scale)
-        if labels.size == 0 or labels.max(initial=-1) < 0:
+        # Only a detection's cluster can split into parts that pass the extent filter (the
+        # parts' boxes lie inside the cluster's), and the mask is clustered again only when
+        # one of them holds two distinct candidates.
+        wanted = {i: c for i, d in enumerate(dets)
+                  if len(c := self._candidates(d, pred, eligible)) >= 2}
+        if not wanted:
             return None
+        labels = cluster_labels(mask, self.eps, self.min_samples, self.method, self.scale)
+        of_det = detection_labels(mask, labels, self.scale, self.min_extent)
         rr, cc = np.nonzero(mask)
-        s = self.scale
-        # full-resolution pixel centres of the binned blocks
-        pr = rr * s + (s - 1) / 2.0
-        pc = cc * s + (s - 1) / 2.0
-        order = np.argsort(labels, kind="stable")
-        sl = labels[order]
-        starts = np.flatnonzero(np.r_[True, sl[1:] != sl[:-1]])
-        ends = np.r_[starts[1:], sl.size]
         pieces: list[tuple[int, Detection]] = []   # (first pixel's raster index, detection)
-        self._parts_of_splits: set[int] = set()
-        changed = False
-        for a, b in zip(starts, ends):
-            if sl[a] < 0:
+        self._parts_of_splits = set()
+        for i, d in enumerate(dets):
+            idx = np.flatnonzero(labels == of_det[i])   # its pixels, in raster order
+            parts = self._split_one(idx, rr, cc, pred[wanted[i]]) if i in wanted else None
+            if parts is None:
+                pieces.append((int(idx[0]), d))
                 continue
-            idx = order[a:b]             # this cluster's pixels, in raster order
-            part_dets = self._split_one(idx, pr, pc, rr, cc, pred, eligible)
-            if part_dets is not None:
-                changed = True
-                pieces.extend(part_dets)
-                self._parts_of_splits.update(id(d) for _, d in part_dets)
-                continue
-            det = _detection(rr[idx], cc[idx], s, self.min_extent, idx.size)
-            if det is not None:
-                pieces.append((int(idx[0]), det))
-        if not changed:
+            pieces.extend(parts)
+            self._parts_of_splits.update(id(p) for _, p in parts)
+        if not self._parts_of_splits:
             return None
         pieces.sort(key=lambda p: p[0])
         return [d for _, d in pieces]
 
-    def _split_one(self, idx, pr, pc, rr, cc, pred, eligible):
-        r, c = pr[idx], pc[idx]
-        lo_r, hi_r = r.min() - self.eps, r.max() + self.eps
-        lo_c, hi_c = c.min() - self.eps, c.max() + self.eps
-        cand = [i for i in eligible
-                if lo_r <= pred[i, 0] <= hi_r and lo_c <= pred[i, 1] <= hi_c]
-        if len(cand) < 2:
-            return None
-        cand = self._distinct(cand)
-        if len(cand) < 2:
-            return None
-        centres = pred[cand].astype(np.float64).copy()
-        pts = np.column_stack([r, c])
-        for step in range(3):   # the nearest predicted centre, then two Lloyd steps
+    def _split_one(self, idx, rr, cc, centres):
+        """The parts of the cluster of pixels ``idx`` around the predicted ``centres`` (the
+        nearest centre, then two Lloyd steps), or None when fewer than two pass the extent
+        filter."""
+        s = self.scale
+        pts = np.column_stack([rr[idx], cc[idx]]) * s + (s - 1) / 2.0
+        centres = centres.astype(np.float64).copy()
+        for step in range(3):
             d2 = ((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
             assign = np.argmin(d2, axis=1)
             if step == 2:
                 break
-            for k in range(len(cand)):
+            for k in range(len(centres)):
                 sel = assign == k
                 if sel.any():
                     centres[k] = pts[sel].mean(axis=0)
         parts = []
-        for k in range(len(cand)):
+        for k in range(len(centres)):
             sub = idx[assign == k]
             if sub.size == 0:
                 continue
-            det = _detection(rr[sub], cc[sub], self.scale, self.min_extent, sub.size)
-            if det is not None:
-                parts.append((int(sub.min()), det))
+            r, c = rr[sub], cc[sub]
+            got = _detections(r.min(keepdims=True), c.min(keepdims=True), r.max(keepdims=True),
+                              c.max(keepdims=True), np.array([sub.size]), s, self.min_extent)
+            parts += [(int(sub[0]), g) for g in got]
         if len(parts) < 2:
             return None
         self.splits += 1
-        self.parts += len(parts)
         return parts
 
     def _update(self, dets: list[Detection], pred: np.ndarray, t_mid: float) -> None:
