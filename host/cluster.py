@@ -37,7 +37,8 @@ from math import isqrt
 
 import numpy as np
 
-__all__ = ["Detection", "METHODS", "cluster_mask", "cluster_labels", "benchmark_cluster"]
+__all__ = ["Detection", "METHODS", "cluster_mask", "cluster_labels", "detection_labels",
+           "benchmark_cluster"]
 
 METHODS = ("fast", "sklearn", "optics", "meanshift", "kmeans")
 
